@@ -1,0 +1,3 @@
+within LapSim;
+package Components "Physical components of the point-mass car"
+end Components;

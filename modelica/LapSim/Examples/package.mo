@@ -1,0 +1,3 @@
+within LapSim;
+package Examples "Runnable experiments"
+end Examples;

@@ -1,0 +1,3 @@
+within LapSim;
+package Functions "Helper functions"
+end Functions;

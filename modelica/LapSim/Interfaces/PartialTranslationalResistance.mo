@@ -1,0 +1,7 @@
+within LapSim.Interfaces;
+partial model PartialTranslationalResistance "Force element to the ground that opposes the motion of its port"
+  LapSim.Interfaces.TranslationalPort port "Attached to the chassis";
+  LapSim.Types.Force f_resist "Resisting force, positive when it opposes forward motion";
+equation
+  port.f = f_resist;
+end PartialTranslationalResistance;

@@ -1,0 +1,3 @@
+within LapSim;
+package Interfaces "Power-bond connectors and partial models"
+end Interfaces;

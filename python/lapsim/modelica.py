@@ -1,0 +1,318 @@
+"""Read the Modelica library and flatten one model with pymoca.
+
+This is the front half of the FMU build: Modelica text -> a flat implicit DAE whose only
+free parameters are the model's top-level parameters, all scalar. ``lapsim.causalize``
+turns that into explicit ODEs, ``lapsim.build`` writes the FMU.
+
+pymoca 0.12 predates casadi 3.8, so two small shims are applied while it runs: ``/``
+maps to ``MX.__truediv__`` (``__div__`` is gone) and Modelica function names with dots
+are made legal casadi function names.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import re
+import types
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from .errors import BuildError
+
+LIBRARY_NAME = "LapSim"
+MODELICA_DIR = Path(__file__).resolve().parents[2] / "modelica"
+
+# Constructs that pymoca or the causalization cannot carry into an FMU, with the reason.
+_UNSUPPORTED = {
+    "when": "'when' clauses are not supported: put discrete decisions in the Python driver",
+    "pre": "'pre()' is not supported: the model must be purely continuous",
+    "reinit": "'reinit()' is not supported: the model must be purely continuous",
+    "algorithm": None,  # allowed inside functions only, checked separately
+}
+
+
+@dataclass
+class FlatVariable:
+    name: str
+    symbol: ca.MX
+    start: float = 0.0
+    unit: str = ""
+    description: str = ""
+
+
+@dataclass
+class FlatModel:
+    """Flat implicit DAE ``residuals(der(x), x, z, u, p) = 0`` with scalar top-level parameters."""
+
+    name: str
+    states: list[FlatVariable]
+    derivatives: list[ca.MX]  # der(x) symbols, same order as states
+    algebraics: list[FlatVariable]
+    inputs: list[FlatVariable]
+    outputs: list[str]  # names of algebraics (or states) that are top-level outputs
+    parameters: list[FlatVariable]
+    residuals: list[ca.MX]
+    descriptions: dict[str, str] = field(default_factory=dict)
+    experiment: dict[str, float] = field(default_factory=dict)
+
+
+def source_files(library: Path) -> list[Path]:
+    """All ``.mo`` files of the library, sorted so hashes and builds are reproducible."""
+    return sorted(p for p in Path(library).rglob("*.mo") if p.is_file())
+
+
+def source_hash(library: Path) -> str:
+    """SHA-256 over the relative paths and contents of every Modelica source file."""
+    library = Path(library)
+    digest = hashlib.sha256()
+    for path in source_files(library):
+        digest.update(path.relative_to(library).as_posix().encode())
+        digest.update(b"\0")
+        digest.update(path.read_bytes().replace(b"\r\n", b"\n"))
+        digest.update(b"\0")
+    return digest.hexdigest()
+
+
+def _strip_comments_and_strings(text: str) -> str:
+    """Blank out comments and string literals, keeping line breaks so line numbers survive."""
+
+    def blank(match: re.Match) -> str:
+        return re.sub(r"[^\n]", " ", match.group(0))
+
+    return re.sub(r'//[^\n]*|/\*.*?\*/|"(?:\\.|[^"\\])*"', blank, text, flags=re.S)
+
+
+def parse_library(library: Path):
+    """Parse every file on its own, so errors name the file and line, and reject unsupported
+    constructs. Returns the merged pymoca tree."""
+    import pymoca.parser
+
+    library = Path(library)
+    files = source_files(library)
+    if not files:
+        raise BuildError(f"{library}: no Modelica (.mo) files found")
+    tree = None
+    for path in files:
+        text = path.read_text(encoding="utf-8")
+        where = path.relative_to(library.parent) if library.parent in path.parents else path
+        try:
+            parsed = pymoca.parser.parse(text, bypass_cache=True)
+        except pymoca.parser.ModelicaSyntaxError as error:
+            match = re.search(r"line (\d+)", str(error))
+            line = match.group(1) if match else "?"
+            message = re.sub(r"\s*\(input, line \d+\)", "", str(error))
+            raise BuildError(f"{where}:{line}: Modelica syntax error: {message}") from None
+        code = _strip_comments_and_strings(text)
+        is_function = re.search(r"^\s*(?:\w+\s+)*function\s", code, flags=re.M) is not None
+        for number, line in enumerate(code.splitlines(), start=1):
+            for word, reason in _UNSUPPORTED.items():
+                if word == "algorithm":
+                    if re.search(r"\balgorithm\b", line) and not is_function:
+                        raise BuildError(
+                            f"{where}:{number}: 'algorithm' sections are supported in functions only"
+                        )
+                    continue
+                pattern = rf"\b{word}\s*\(" if word in ("pre", "reinit") else rf"\b{word}\b"
+                if re.search(pattern, line) and not re.search(rf"\bend\s+{word}\b", line):
+                    raise BuildError(f"{where}:{number}: {reason}")
+        if parsed is None:
+            raise BuildError(f"{where}: pymoca could not parse this file")
+        if tree is None:
+            tree = parsed
+        else:
+            tree.extend(parsed)
+    return tree
+
+
+def _declared_causality(tree, model_name: str) -> dict[str, str]:
+    """input/output prefixes of the model's own declarations, by name."""
+    node = tree
+    for part in model_name.split("."):
+        node = node.classes[part]
+    return {
+        name: prefix
+        for name, symbol in node.symbols.items()
+        for prefix in ("input", "output")
+        if prefix in symbol.prefixes
+    }
+
+
+@contextlib.contextmanager
+def _pymoca_shims(tree, model_name: str):
+    import pymoca.backends.casadi.generator as generator
+
+    shimmed = types.ModuleType("casadi_for_pymoca")
+    shimmed.__dict__.update(ca.__dict__)
+    shimmed.Function = lambda name, *args, **kw: ca.Function(name.replace(".", "_"), *args, **kw)
+    causality = _declared_causality(tree, model_name)
+    original_flatten = generator.flatten
+
+    def flatten_keeping_causality(ast_tree, component_ref):
+        # pymoca drops input/output from top-level declarations of derived types
+        # (type Force = Real(...)); put them back from the declarations.
+        flat = original_flatten(ast_tree, component_ref)
+        for flat_class in flat.classes.values():
+            for name, prefix in causality.items():
+                symbol = flat_class.symbols.get(name)
+                if symbol is not None and prefix not in symbol.prefixes:
+                    symbol.prefixes.append(prefix)
+        return flat
+
+    saved = generator.ca, generator.OP_MAP["/"], generator.flatten
+    generator.ca, generator.OP_MAP["/"], generator.flatten = shimmed, "__truediv__", flatten_keeping_causality
+    try:
+        yield
+    finally:
+        generator.ca, generator.OP_MAP["/"], generator.flatten = saved
+
+
+def _model_file(library: Path, model_name: str) -> Path:
+    parts = model_name.split(".")
+    if parts[0] != library.name:
+        raise BuildError(f"model {model_name!r} is not in library {library.name!r}")
+    path = library.joinpath(*parts[1:]).with_suffix(".mo")
+    if not path.is_file():
+        raise BuildError(f"model {model_name!r} not found: no file {path}")
+    return path
+
+
+def _annotations(path: Path) -> tuple[dict[str, str], dict[str, float]]:
+    """Description strings of the top-level declarations, and the experiment annotation."""
+    text = _strip_comments_and_strings_keep_strings(path.read_text(encoding="utf-8"))
+    descriptions = {
+        m.group(1): m.group(2)
+        for m in re.finditer(r"\b(\w+)(?:\[[^\]]*\])?(?:\([^;]*?\))?(?:\s*=\s*[^;\"]*?)?\s+\"([^\"]*)\"\s*;", text)
+    }
+    experiment = {}
+    found = re.search(r"experiment\s*\(([^)]*)\)", text)
+    if found:
+        for key, value in re.findall(r"(\w+)\s*=\s*([-+0-9.eE]+)", found.group(1)):
+            experiment[key] = float(value)
+    return descriptions, experiment
+
+
+def _strip_comments_and_strings_keep_strings(text: str) -> str:
+    return re.sub(r"//[^\n]*|/\*.*?\*/", "", text, flags=re.S)
+
+
+def flatten(model_name: str, library: Path = MODELICA_DIR / LIBRARY_NAME) -> FlatModel:
+    """Flatten ``model_name`` (e.g. ``LapSim.Vehicles.PointMassCar``) to a :class:`FlatModel`."""
+    from pymoca.backends.casadi.api import generate_model
+
+    library = Path(library)
+    if not library.is_dir():
+        raise BuildError(f"Modelica library not found: {library}")
+    model_path = _model_file(library, model_name)
+    tree = parse_library(library)
+    try:
+        with _pymoca_shims(tree, model_name):
+            model = generate_model(tree, model_name, {"replace_constants": True})
+    except BuildError:
+        raise
+    except Exception as error:  # pymoca raises bare Exceptions for semantic errors
+        first = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        raise BuildError(f"{model_path}: pymoca cannot flatten {model_name}: {first}") from None
+
+    descriptions, experiment = _annotations(model_path)
+    return _to_flat_model(model, model_name, descriptions, experiment)
+
+
+def _numeric(value) -> np.ndarray | None:
+    try:
+        array = np.array(ca.DM(value) if isinstance(value, (ca.MX, ca.DM)) else value, dtype=float)
+    except (RuntimeError, TypeError, ValueError, NotImplementedError):
+        return None
+    return array.reshape(-1)
+
+
+def _to_flat_model(model, model_name: str, descriptions, experiment) -> FlatModel:
+    # Top-level parameters (no dot) stay tunable and are scalarized; every component
+    # parameter is bound to an expression of those, or to a literal, and is substituted.
+    top_symbols, top_values, parameters = [], [], []
+    nested_symbols, nested_values = [], []
+    for variable in model.parameters:
+        name = variable.symbol.name()
+        if "." not in name:
+            values = _numeric(variable.value)
+            if values is None or values.size != variable.symbol.numel():
+                raise BuildError(f"{model_name}: top-level parameter {name!r} needs a numeric default value")
+            if variable.symbol.numel() == 1:
+                scalars = [variable.symbol]
+                names = [name]
+            else:
+                names = [f"{name}[{i + 1}]" for i in range(variable.symbol.numel())]
+                scalars = [ca.MX.sym(n) for n in names]
+            for scalar_name, scalar, value in zip(names, scalars, values):
+                parameters.append(
+                    FlatVariable(scalar_name, scalar, float(value), variable.unit or "", descriptions.get(name, ""))
+                )
+            top_symbols.append(variable.symbol)
+            top_values.append(ca.vertcat(*scalars) if len(scalars) > 1 else scalars[0])
+        else:
+            nested_symbols.append(variable.symbol)
+            nested_values.append(variable.value)
+
+    # Resolve nested parameter values: each is a literal or an expression of other parameters.
+    resolved = {}
+    pending = list(zip(nested_symbols, nested_values))
+    for _ in range(len(pending) + 1):
+        still = []
+        for symbol, value in pending:
+            expr = ca.MX(ca.DM(np.array(value, dtype=float).reshape(symbol.shape))) if _numeric(value) is not None and not isinstance(value, ca.MX) else ca.MX(value)
+            expr = ca.substitute([expr], top_symbols + list(resolved), top_values + list(resolved.values()))[0]
+            free = [s.name() for s in ca.symvar(expr)]
+            if any(f in {p.name() for p, _ in pending} for f in free):
+                still.append((symbol, value))
+                continue
+            resolved[symbol] = ca.reshape(expr, symbol.shape) if expr.numel() == symbol.numel() else expr
+        if not still:
+            break
+        if len(still) == len(pending):
+            names = ", ".join(s.name() for s, _ in still)
+            raise BuildError(f"{model_name}: parameters bound to each other in a cycle: {names}")
+        pending = still
+    # Dictionary keys of MX are compared by identity, which is what we want here.
+    substitute_from = top_symbols + list(resolved)
+    substitute_to = top_values + list(resolved.values())
+
+    def bind(expressions):
+        return ca.substitute(list(expressions), substitute_from, substitute_to)
+
+    residuals = []
+    for equation in bind([ca.MX(e) for e in model.equations]):
+        residuals.extend(ca.vertsplit(ca.vec(equation)))
+    if model.initial_equations:
+        raise BuildError(f"{model_name}: 'initial equation' sections are not supported; use start values")
+
+    states = [
+        FlatVariable(v.symbol.name(), v.symbol, float(_numeric(v.start)[0]) if _numeric(v.start) is not None else 0.0, v.unit or "")
+        for v in model.states
+    ]
+    derivatives = [d.symbol for d in model.der_states]
+    algebraics = [FlatVariable(v.symbol.name(), v.symbol, 0.0, v.unit or "") for v in model.alg_states]
+    inputs = []
+    for v in model.inputs:
+        start = _numeric(v.start)
+        inputs.append(FlatVariable(v.symbol.name(), v.symbol, float(start[0]) if start is not None and start.size else 0.0, v.unit or "", descriptions.get(v.symbol.name(), "")))
+    outputs = list(model.outputs)
+    for variable in algebraics + states:
+        start = next((o for o in model.alg_states if o.symbol.name() == variable.name), None)
+        if start is not None and _numeric(start.start) is not None and _numeric(start.start).size:
+            variable.start = float(_numeric(start.start)[0])
+        variable.description = descriptions.get(variable.name, "")
+    return FlatModel(
+        name=model_name,
+        states=states,
+        derivatives=derivatives,
+        algebraics=algebraics,
+        inputs=inputs,
+        outputs=outputs,
+        parameters=parameters,
+        residuals=residuals,
+        descriptions=descriptions,
+        experiment=experiment,
+    )
