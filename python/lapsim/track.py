@@ -1,0 +1,555 @@
+"""Circuits as curvature against distance (paper section 2.6), from arcs, XY lines or GPS.
+
+A Track is sampled on a uniform distance grid. For a closed lap the grid does not repeat the
+start point: s runs 0 .. length - ds and every operation wraps around.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy import interpolate
+
+from lapsim.errors import TrackError
+
+__all__ = [
+    "Track",
+    "EXAMPLE_TRACK",
+    "load_track",
+    "track_from_segments",
+    "track_from_xy",
+    "track_from_latlon",
+    "local_tangent_plane",
+]
+
+EXAMPLE_TRACK = Path(__file__).resolve().parent / "data" / "example_circuit.csv"
+
+SEGMENT_TYPES = {"straight": 0, "left": 1, "right": -1}   # sign of the curvature
+WGS84_A = 6378137.0                 # m, semi-major axis
+WGS84_F = 1.0 / 298.257223563       # flattening
+GPS_GAP_TOLERANCE_M = 50.0          # a GPS lap never closes exactly
+GPS_SMOOTHING_M = 0.1               # m RMS: logger positions are already filtered; more cuts corners
+ELEVATION_WINDOW_M = 25.0           # altitude smoothing, so that grade() is not GPS noise
+
+
+@dataclass(frozen=True, eq=False)
+class Track:
+    """Signed curvature (left positive) on a uniform distance grid, plus optional geometry."""
+
+    name: str
+    s: np.ndarray
+    curvature: np.ndarray
+    elevation: np.ndarray | None = None
+    x: np.ndarray | None = None
+    y: np.ndarray | None = None
+    closed: bool = True
+
+    def __post_init__(self):
+        s = _frozen_array(self.s, "s", self.name)
+        if s.size < 2:
+            raise TrackError(f"track {self.name!r}: needs at least 2 grid points (got {s.size})")
+        step = np.diff(s)
+        ds = (s[-1] - s[0]) / (s.size - 1)
+        if s[0] != 0 or not ds > 0 or not np.allclose(step, ds, rtol=1e-6, atol=1e-9):
+            raise TrackError(f"track {self.name!r}: s must be a uniform grid starting at 0")
+        object.__setattr__(self, "s", s)
+        for field in ("curvature", "elevation", "x", "y"):
+            value = getattr(self, field)
+            if value is None:
+                if field == "curvature":
+                    raise TrackError(f"track {self.name!r}: curvature is required")
+                continue
+            value = _frozen_array(value, field, self.name)
+            if value.shape != s.shape:
+                raise TrackError(f"track {self.name!r}: {field} has {value.size} points, s has {s.size}")
+            object.__setattr__(self, field, value)
+        if (self.x is None) != (self.y is None):
+            raise TrackError(f"track {self.name!r}: give both x and y or neither")
+
+    @property
+    def ds(self) -> float:
+        """Grid step [m]."""
+        return float((self.s[-1] - self.s[0]) / (self.s.size - 1))
+
+    @property
+    def length(self) -> float:
+        """Lap length [m]: a closed lap includes the step from the last point back to the start."""
+        return float(self.s[-1] + self.ds) if self.closed else float(self.s[-1])
+
+    def resampled(self, ds: float) -> "Track":
+        """Linear resampling; ds is adjusted slightly so that it divides the lap length."""
+        ds = _positive(ds, "ds", TrackError)
+        if self.closed:
+            n = max(2, round(self.length / ds))
+            s_new = np.arange(n) * (self.length / n)
+            period = self.length
+        else:
+            n = max(1, round(self.length / ds))
+            s_new = np.linspace(0.0, self.length, n + 1)
+            period = None
+
+        def resample(values):
+            return None if values is None else np.interp(s_new, self.s, values, period=period)
+
+        return Track(self.name, s_new, resample(self.curvature), resample(self.elevation),
+                     resample(self.x), resample(self.y), self.closed)
+
+    def grade(self) -> np.ndarray:
+        """d(elevation)/ds [-] (tan of the slope); zeros without elevation."""
+        if self.elevation is None:
+            return np.zeros_like(self.s)
+        return _derivative(self.elevation, self.ds, self.closed)
+
+    def heading(self) -> np.ndarray:
+        """Direction of travel [rad], continuous: from x, y when known, else the integral of curvature."""
+        if self.x is not None:
+            dx = _derivative(self.x, self.ds, self.closed)
+            dy = _derivative(self.y, self.ds, self.closed)
+            return np.unwrap(np.arctan2(dy, dx))
+        k = self.curvature
+        return np.concatenate([[0.0], np.cumsum(0.5 * (k[1:] + k[:-1]) * self.ds)])
+
+
+def _frozen_array(values, field: str, name: str) -> np.ndarray:
+    try:
+        array = np.array(values, dtype=float).reshape(-1) if np.ndim(values) <= 1 else None
+    except (TypeError, ValueError):
+        array = None
+    if array is None:
+        raise TrackError(f"track {name!r}: {field} must be a 1-D array of numbers")
+    if not np.all(np.isfinite(array)):
+        raise TrackError(f"track {name!r}: {field} contains NaN or inf")
+    array.setflags(write=False)
+    return array
+
+
+def _derivative(values: np.ndarray, ds: float, closed: bool) -> np.ndarray:
+    """Central differences; a closed lap wraps around instead of using one-sided ends."""
+    if closed:
+        return (np.roll(values, -1) - np.roll(values, 1)) / (2.0 * ds)
+    return np.gradient(values, ds)
+
+
+def _positive(value, name: str, error=TrackError) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise error(f"{name} must be a number (got {value!r})")
+    if not (math.isfinite(value) and value > 0):
+        raise error(f"{name} must be > 0 and finite (got {value!r})")
+    return float(value)
+
+
+def _count(value, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise TrackError(f"{name} must be an integer >= 1 (got {value!r})")
+    return int(value)
+
+
+# --------------------------------------------------------------------------- arcs and straights
+
+
+def track_from_segments(types, lengths_m, radii_m, *, upsample=16, window=20,
+                        straight_radius_m=600.0, base_step_m=16.0, name="") -> Track:
+    """The paper's "rolling mean track data": constant-radius arcs and straights, smoothed.
+
+    Each segment is sampled at about ``base_step_m`` (at least once), linearly upsampled
+    ``upsample`` times and smoothed by a centred rolling mean of ``window`` samples that wraps
+    around the lap. As in the paper the radius magnitude is averaged (straights count as
+    ``straight_radius_m``); the left/right sign comes from the averaged turn direction, so a
+    left-right flick does not average the radius through zero. x, y are the exact geometry of
+    the arcs and straights (without the smoothing), which closes if the layout does.
+    """
+    upsample, window = _count(upsample, "upsample"), _count(window, "window")
+    straight_radius = _positive(straight_radius_m, "straight_radius_m")
+    base_step = _positive(base_step_m, "base_step_m")
+    types, lengths, radii = list(types), list(lengths_m), list(radii_m)
+    if not len(types) == len(lengths) == len(radii):
+        raise TrackError(f"track {name!r}: types, lengths_m and radii_m differ in length "
+                         f"({len(types)}, {len(lengths)}, {len(radii)})")
+    if not types:
+        raise TrackError(f"track {name!r}: no segments")
+
+    direction, length, radius = [], [], []
+    for i, (kind, seg_length, seg_radius) in enumerate(zip(types, lengths, radii), start=1):
+        where = f"track {name!r} segment {i}"
+        kind_key = str(kind).strip().lower()
+        if kind_key not in SEGMENT_TYPES:
+            raise TrackError(f"{where}: unknown type {kind!r} (expected straight, left or right)")
+        length.append(_positive(seg_length, f"{where}: length_m"))
+        direction.append(SEGMENT_TYPES[kind_key])
+        radius.append(straight_radius if kind_key == "straight"
+                      else _positive(seg_radius, f"{where}: radius_m"))
+    direction, length, radius = map(np.asarray, (direction, length, radius))
+    starts = np.concatenate([[0.0], np.cumsum(length)])
+    lap = float(starts[-1])
+
+    # Coarse piecewise-constant samples at the centres of equal cells of each segment.
+    cells = np.maximum(1, np.round(length / base_step).astype(int))
+    coarse_s = np.concatenate([starts[i] + (np.arange(c) + 0.5) * length[i] / c
+                               for i, c in enumerate(cells)])
+    segment_of = np.repeat(np.arange(length.size), cells)
+
+    n = max(2, round(lap * upsample / base_step))
+    s = np.arange(n) * (lap / n)
+    fine_radius = np.interp(s, coarse_s, radius[segment_of], period=lap)
+    fine_direction = np.interp(s, coarse_s, direction[segment_of].astype(float), period=lap)
+    mean_radius = _circular_rolling_mean(fine_radius, window)
+    sign = np.where(_circular_rolling_mean(fine_direction, window) >= 0.0, 1.0, -1.0)
+
+    x, y = _arc_geometry(s, starts, direction / np.where(direction == 0, np.inf, radius))
+    return Track(name, s, sign / mean_radius, x=x, y=y, closed=True)
+
+
+def _circular_rolling_mean(values: np.ndarray, window: int) -> np.ndarray:
+    """Centred pandas rolling mean on a closed lap: the ends borrow from each other."""
+    if window == 1:
+        return values.copy()
+    pad = window
+    padded = np.pad(values, pad, mode="wrap")
+    rolled = pd.Series(padded).rolling(window, center=True).mean().to_numpy()
+    return rolled[pad:pad + values.size]
+
+
+def _arc_geometry(s: np.ndarray, starts: np.ndarray, curvature: np.ndarray):
+    """Exact x, y at distances s along consecutive constant-curvature pieces, starting east at 0, 0."""
+    x0 = np.zeros(curvature.size)
+    y0 = np.zeros(curvature.size)
+    h0 = np.zeros(curvature.size)
+    x = y = h = 0.0
+    for i, k in enumerate(curvature):
+        x0[i], y0[i], h0[i] = x, y, h
+        x, y, h = _advance(x, y, h, k, starts[i + 1] - starts[i])
+    i = np.clip(np.searchsorted(starts, s, side="right") - 1, 0, curvature.size - 1)
+    return _advance(x0[i], y0[i], h0[i], curvature[i], s - starts[i])[:2]
+
+
+def _advance(x, y, heading, k, distance):
+    """Position and heading after ``distance`` along a constant curvature k (0 = straight)."""
+    k = np.asarray(k, dtype=float)
+    turn = k * distance
+    straight = np.abs(turn) < 1e-12
+    k_safe = np.where(straight, 1.0, k)
+    dx = np.where(straight, distance * np.cos(heading), (np.sin(heading + turn) - np.sin(heading)) / k_safe)
+    dy = np.where(straight, distance * np.sin(heading), (np.cos(heading) - np.cos(heading + turn)) / k_safe)
+    if np.ndim(dx) == 0:
+        return float(x + dx), float(y + dy), float(heading + turn)
+    return x + dx, y + dy, heading + turn
+
+
+# --------------------------------------------------------------------------- XY and GPS lines
+
+
+def track_from_xy(x, y, *, ds=1.0, smoothing=None, closed=True, gap_tolerance_m=None, name="") -> Track:
+    """Track from a centreline or racing line given as points x, y [m].
+
+    A cubic smoothing spline (periodic for a closed loop) is resampled every ``ds`` metres of
+    arc length. ``smoothing`` is the RMS distance [m] the spline may stay from the points
+    (None or 0: pass through them). Closed loops: points at the end that come back to or past
+    the start are dropped; the remaining gap to the first point must not exceed
+    ``gap_tolerance_m`` (default: the larger of 20 m and 3 median point spacings).
+    """
+    fit = _fit_line(x, y, ds=ds, smoothing=smoothing, closed=closed,
+                    gap_tolerance_m=gap_tolerance_m, name=name)
+    return Track(name, fit["s"], fit["curvature"], x=fit["x"], y=fit["y"], closed=closed)
+
+
+def track_from_latlon(lat_deg, lon_deg, altitude_m=None, *, ds=1.0, smoothing=None, name="") -> Track:
+    """Closed track from a GPS lap: tangent-plane projection, then :func:`track_from_xy`.
+
+    The lap may overlap its start or stop short of it by up to 50 m. ``smoothing`` defaults to
+    0.1 m RMS (loggers filter their positions already; more smoothing cuts corners). Altitude,
+    if given, has its lap drift removed and is put on the grid and smoothed over ~25 m.
+    """
+    x, y = local_tangent_plane(lat_deg, lon_deg)
+    fit = _fit_line(x, y, ds=ds, smoothing=GPS_SMOOTHING_M if smoothing is None else smoothing,
+                    closed=True, gap_tolerance_m=GPS_GAP_TOLERANCE_M, name=name)
+    elevation = None
+    if altitude_m is not None:
+        altitude = np.asarray(altitude_m, dtype=float).reshape(-1)
+        if altitude.shape != x.shape or not np.all(np.isfinite(altitude)):
+            raise TrackError(f"track {name!r}: altitude_m must be finite and match lat/lon "
+                             f"({altitude.size} vs {x.size} points)")
+        kept = altitude[fit["kept"]]
+        # GPS altitude drifts by metres over a lap; spread the closing mismatch linearly so the
+        # wrap-around does not become a cliff in grade().
+        kept = kept - (kept[-1] - kept[0]) * fit["s_points"] / fit["length"]
+        on_grid = np.interp(fit["s"], fit["s_points"], kept, period=fit["length"])
+        samples = max(1, round(ELEVATION_WINDOW_M / (fit["length"] / fit["s"].size)))
+        elevation = _circular_rolling_mean(on_grid, samples | 1)  # odd window: no half-step shift
+    return Track(name, fit["s"], fit["curvature"], elevation, fit["x"], fit["y"], closed=True)
+
+
+def local_tangent_plane(lat_deg, lon_deg, lat0=None, lon0=None):
+    """East and north [m] of each point in the plane tangent to WGS-84 at (lat0, lon0).
+
+    Exact ECEF rotation (heights taken as zero); the origin defaults to the first point.
+    """
+    lat = np.asarray(lat_deg, dtype=float).reshape(-1)
+    lon = np.asarray(lon_deg, dtype=float).reshape(-1)
+    if lat.shape != lon.shape or lat.size == 0:
+        raise TrackError(f"latitude and longitude must have the same, nonzero length ({lat.size}, {lon.size})")
+    if not (np.all(np.isfinite(lat)) and np.all(np.isfinite(lon))):
+        raise TrackError("latitude/longitude contain NaN or inf")
+    if np.any(np.abs(lat) > 90):
+        raise TrackError(f"latitude must be within +-90 deg (got {lat[np.abs(lat) > 90][0]!r})")
+    if (lat0 is None) != (lon0 is None):
+        raise TrackError("give both lat0 and lon0, or neither")
+    lat0 = lat[0] if lat0 is None else float(lat0)
+    lon0 = lon[0] if lon0 is None else float(lon0)
+    e2 = WGS84_F * (2.0 - WGS84_F)
+
+    def ecef(phi, lam):
+        prime_vertical = WGS84_A / np.sqrt(1.0 - e2 * np.sin(phi) ** 2)
+        return (prime_vertical * np.cos(phi) * np.cos(lam),
+                prime_vertical * np.cos(phi) * np.sin(lam),
+                prime_vertical * (1.0 - e2) * np.sin(phi))
+
+    phi0, lam0 = math.radians(lat0), math.radians(lon0)
+    X, Y, Z = ecef(np.radians(lat), np.radians(lon))
+    X0, Y0, Z0 = ecef(phi0, lam0)
+    dX, dY, dZ = X - X0, Y - Y0, Z - Z0
+    east = -math.sin(lam0) * dX + math.cos(lam0) * dY
+    north = (-math.sin(phi0) * math.cos(lam0) * dX - math.sin(phi0) * math.sin(lam0) * dY
+             + math.cos(phi0) * dZ)
+    return east, north
+
+
+def _fit_line(x, y, *, ds, smoothing, closed, gap_tolerance_m, name) -> dict:
+    """Spline fit and arc-length resampling shared by the XY and GPS routes."""
+    x = np.asarray(x, dtype=float).reshape(-1)
+    y = np.asarray(y, dtype=float).reshape(-1)
+    ds = _positive(ds, "ds")
+    rms = 0.0 if smoothing is None else float(smoothing)
+    if not (math.isfinite(rms) and rms >= 0):
+        raise TrackError(f"track {name!r}: smoothing must be >= 0 m (got {smoothing!r})")
+    if x.shape != y.shape:
+        raise TrackError(f"track {name!r}: x and y differ in length ({x.size}, {y.size})")
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+        bad = int(np.flatnonzero(~(np.isfinite(x) & np.isfinite(y)))[0])
+        raise TrackError(f"track {name!r}: point {bad + 1} is NaN or inf")
+
+    # Repeated points (a stationary logger) would give zero-length spline steps.
+    kept = np.flatnonzero(np.concatenate([[True], np.hypot(np.diff(x), np.diff(y)) > 1e-6]))
+    if kept.size < 5:
+        raise TrackError(f"track {name!r}: needs at least 5 distinct points (got {kept.size})")
+    spacing = float(np.median(np.hypot(np.diff(x[kept]), np.diff(y[kept]))))
+
+    if closed:
+        tolerance = max(20.0, 3.0 * spacing) if gap_tolerance_m is None else _positive(
+            gap_tolerance_m, "gap_tolerance_m")
+        kept = _drop_lap_overlap(x, y, kept, spacing, tolerance)
+        gap = float(np.hypot(x[kept[-1]] - x[kept[0]], y[kept[-1]] - y[kept[0]]))
+        if gap > tolerance:
+            raise TrackError(f"track {name!r}: open loop: the last point is {gap:.1f} m from the first "
+                             f"(tolerance {tolerance:.1f} m); pass closed=False for an open course")
+        if kept.size < 5:
+            raise TrackError(f"track {name!r}: needs at least 5 distinct points (got {kept.size})")
+        px = np.append(x[kept], x[kept[0]])   # splprep(per=1) wants the first point repeated
+        py = np.append(y[kept], y[kept[0]])
+    else:
+        px, py = x[kept], y[kept]
+
+    chord = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(px), np.diff(py)))])
+    if rms == 0:
+        try:
+            tck, _ = interpolate.splprep([px, py], u=chord, k=3, s=0, per=int(closed), quiet=1)
+        except (ValueError, TypeError) as exc:
+            raise TrackError(f"track {name!r}: spline fit failed ({exc})") from None
+
+        def curve(u, der=0):
+            return interpolate.splev(u, tck, der=der)
+    else:
+        curve = _smoothing_curve(chord, px, py, rms, closed)
+
+    # Arc length as a function of the spline parameter, on a dense grid (trapezoidal rule).
+    dense = np.linspace(0.0, chord[-1], max(16 * px.size, int(8 * chord[-1] / ds), 4000))
+    dx, dy = curve(dense, 1)
+    arc = np.concatenate([[0.0], np.cumsum(0.5 * (np.hypot(dx[1:], dy[1:]) + np.hypot(dx[:-1], dy[:-1]))
+                                           * np.diff(dense))])
+    length = float(arc[-1])
+    n = max(2, round(length / ds))
+    s = np.arange(n) * (length / n) if closed else np.linspace(0.0, length, n + 1)
+    u = np.interp(s, arc, dense)
+    gx, gy = curve(u)
+    d1x, d1y = curve(u, 1)
+    d2x, d2y = curve(u, 2)
+    curvature = (d1x * d2y - d1y * d2x) / np.hypot(d1x, d1y) ** 3
+    s_points = np.interp(chord[:kept.size], dense, arc)  # where each kept input point lies
+    return {"s": s, "x": np.asarray(gx), "y": np.asarray(gy), "curvature": curvature,
+            "length": length, "kept": kept, "s_points": s_points}
+
+
+def _smoothing_curve(chord, px, py, rms, closed):
+    """Cubic smoothing spline x(u), y(u) that stays about ``rms`` metres (RMS, +-3 %) from the points.
+
+    A Reinsch smoothing spline (a knot at every point) rather than FITPACK's splprep(s=...):
+    splprep meets the tolerance with as few knots as it can, which leaves a ripple of several
+    per cent in the curvature of a clean circle. A closed loop is made periodic by fitting
+    half a lap of wrapped points on each side and using the middle lap.
+    """
+    if closed:
+        u, xy, period = chord[:-1], np.column_stack([px[:-1], py[:-1]]), chord[-1]
+        pad = u.size // 2
+        u_fit = np.concatenate([u[-pad:] - period, u, u[:pad] + period])
+        xy_fit = np.concatenate([xy[-pad:], xy, xy[:pad]])
+    else:
+        u, xy = chord, np.column_stack([px, py])
+        u_fit, xy_fit = u, xy
+
+    def fit(lam):
+        spline = interpolate.make_smoothing_spline(u_fit, xy_fit, lam=lam)
+        return spline, float(np.sqrt(np.mean(np.sum((spline(u) - xy) ** 2, axis=1))))
+
+    # The residual grows with lam: bisect log10(lam) until it matches the requested RMS
+    # (unless even the stiffest fit, nearly a straight line, is within it).
+    low, high = -6.0, 14.0
+    spline, residual = fit(10.0 ** high)
+    if residual > rms:
+        for _ in range(60):
+            middle = 0.5 * (low + high)
+            spline, residual = fit(10.0 ** middle)
+            if abs(residual / rms - 1.0) < 0.03:
+                break
+            low, high = (middle, high) if residual < rms else (low, middle)
+
+    def curve(u_eval, der=0):
+        values = spline(u_eval, nu=der)
+        return values[:, 0], values[:, 1]
+
+    return curve
+
+
+def _drop_lap_overlap(x, y, kept, spacing, tolerance):
+    """Drop trailing points that have come back over the start line (a logged lap overlaps it).
+
+    A point counts as overlap while it lies ahead of the first point (or within half a spacing
+    behind it) along the start direction, less than ``tolerance`` to the side of it, and within
+    the first tenth of the lap. A periodic spline through such points would fold back on itself.
+    """
+    tx, ty = x[kept[1]] - x[kept[0]], y[kept[1]] - y[kept[0]]
+    norm = math.hypot(tx, ty)
+    tx, ty = tx / norm, ty / norm
+    path = float(np.sum(np.hypot(np.diff(x[kept]), np.diff(y[kept]))))
+    end = kept.size
+    while end > 3:
+        dx, dy = x[kept[end - 1]] - x[kept[0]], y[kept[end - 1]] - y[kept[0]]
+        ahead, aside = dx * tx + dy * ty, -dx * ty + dy * tx
+        if -0.5 * spacing < ahead < 0.1 * path and abs(aside) <= tolerance:
+            end -= 1
+        else:
+            break
+    return kept[:end]
+
+
+# --------------------------------------------------------------------------- files
+
+
+def load_track(path: str | os.PathLike) -> Track:
+    """Read a circuit CSV, telling the layout by its header.
+
+    ``type,length_m,radius_m``: arcs and straights (:func:`track_from_segments`);
+    ``x_m,y_m[,...]``: a closed XY line, e.g. the TUMFTM racetrack-database (``# x_m,y_m,...``);
+    ``lat_deg,lon_deg[,altitude_m]``: a GPS lap (:func:`track_from_latlon`).
+    Lines starting with ``#`` (other than such a header) and blank lines are ignored.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise TrackError(f"{path}: track file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise TrackError(f"{path}: cannot read track file ({exc})") from None
+    header, rows = _split_csv(text)
+    where = path.name
+    if header is None:
+        raise TrackError(f"{where}: empty track file (expected a header type,length_m,radius_m or x_m,y_m)")
+    columns = set(header)
+    if "type" in columns or "length_m" in columns or "radius_m" in columns:
+        return _segments_from_rows(header, rows, where, name=path.stem)
+    if {"x_m", "y_m"} <= columns:
+        x, y = _numeric_columns(header, rows, ("x_m", "y_m"), where)
+        return track_from_xy(x, y, name=path.stem)
+    if {"lat_deg", "lon_deg"} <= columns:
+        names = ("lat_deg", "lon_deg") + (("altitude_m",) if "altitude_m" in columns else ())
+        values = _numeric_columns(header, rows, names, where)
+        return track_from_latlon(*values, name=path.stem)
+    raise TrackError(f"{where}: cannot tell the track layout from the header {','.join(header)!r} "
+                     f"(expected type,length_m,radius_m or x_m,y_m or lat_deg,lon_deg)")
+
+
+def _split_csv(text: str):
+    """(lower-case header, [(line number, fields)]) skipping blank and comment lines."""
+    header, rows = None, []
+    for number, line in enumerate(text.splitlines(), start=1):
+        stripped = line.strip()
+        if not stripped:
+            continue
+        if stripped.startswith("#"):
+            # The TUMFTM database writes its header as a comment: "# x_m,y_m,w_tr_right_m,w_tr_left_m".
+            candidate = [c.strip().lower() for c in stripped.lstrip("#").split(",")]
+            if header is None and {"x_m", "y_m"} <= set(candidate):
+                header = candidate
+            continue
+        fields = [f.strip() for f in next(csv.reader(io.StringIO(stripped)))]
+        if header is None:
+            header = [f.lower() for f in fields]
+        else:
+            rows.append((number, fields))
+    return header, rows
+
+
+def _segments_from_rows(header, rows, where, name) -> Track:
+    for column in ("type", "length_m", "radius_m"):
+        if column not in header:
+            raise TrackError(f"{where}: missing column {column!r} (header must be type,length_m,radius_m)")
+    if not rows:
+        raise TrackError(f"{where}: no segments after the header")
+    i_type, i_length, i_radius = (header.index(c) for c in ("type", "length_m", "radius_m"))
+    types, lengths, radii = [], [], []
+    for row_number, (line, fields) in enumerate(rows, start=1):
+        at = f"{where} row {row_number} (line {line})"
+        fields = fields + [""] * (len(header) - len(fields))
+        kind = fields[i_type].lower()
+        if kind not in SEGMENT_TYPES:
+            raise TrackError(f"{at}: unknown type {fields[i_type]!r} (expected straight, left or right)")
+        length = _parse_float(fields[i_length], f"{at}: length_m")
+        if not length > 0:
+            raise TrackError(f"{at}: length_m must be > 0 (got {fields[i_length]})")
+        radius = math.nan
+        if kind != "straight":
+            radius = _parse_float(fields[i_radius], f"{at}: radius_m (needed for a {kind} corner)")
+            if not radius > 0:
+                raise TrackError(f"{at}: radius_m must be > 0 for a corner (got {fields[i_radius]})")
+        types.append(kind)
+        lengths.append(length)
+        radii.append(radius)
+    return track_from_segments(types, lengths, radii, name=name)
+
+
+def _parse_float(text: str, what: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise TrackError(f"{what} must be a number (got {text!r})") from None
+    if not math.isfinite(value):
+        raise TrackError(f"{what} must be finite (got {text!r})")
+    return value
+
+
+def _numeric_columns(header, rows, names, where):
+    if len(rows) < 5:
+        raise TrackError(f"{where}: needs at least 5 points (got {len(rows)})")
+    index = [header.index(n) for n in names]
+    columns = [np.empty(len(rows)) for _ in names]
+    for row_number, (line, fields) in enumerate(rows, start=1):
+        for column, i, n in zip(columns, index, names):
+            if i >= len(fields):
+                raise TrackError(f"{where} row {row_number} (line {line}): missing value for {n}")
+            column[row_number - 1] = _parse_float(fields[i], f"{where} row {row_number} (line {line}): {n}")
+    return columns

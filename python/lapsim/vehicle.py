@@ -1,0 +1,471 @@
+"""Point-mass vehicle parameters (paper section 2.2-2.5) and their TOML files.
+
+Inside the program everything is SI (engine speeds in rad/s); the TOML file carries unit
+suffixes and gives engine speeds in rpm, which are converted here and nowhere else.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lapsim._io import atomic_write_text
+from lapsim.errors import VehicleError
+
+__all__ = [
+    "Chassis",
+    "Vehicle",
+    "EFFECT_PARAMETERS",
+    "EXAMPLE_VEHICLE",
+    "load_vehicle",
+    "save_vehicle",
+    "vehicle_from_dict",
+    "vehicle_to_dict",
+]
+
+EXAMPLE_VEHICLE = Path(__file__).resolve().parent / "data" / "touring_car.toml"
+
+RPM = 2.0 * math.pi / 60.0  # rad/s per rpm
+DRIVES = ("FWD", "RWD", "AWD")
+MAX_GEARS = 6           # the FMU interface has six gear slots
+MAX_TABLE_POINTS = 16   # ... and a 16-point full-load torque table
+
+# Effect name -> its parameters, in the contract's order.
+EFFECT_PARAMETERS: dict[str, tuple[str, ...]] = {
+    "downforce": ("cl_a_m2",),
+    "cornering_drag": ("cornering_stiffness_n_per_rad",),
+    "grade": ("elevation_scale",),
+    "traction_limit": ("cg_height_m",),
+    "rotating_inertia": ("engine_inertia_kg_m2", "wheel_inertia_kg_m2"),
+    "wind": ("speed_m_s", "direction_deg"),
+    "shift_time": ("shift_time_s",),
+    "power_loss": ("torque_scale",),
+}
+# Parameters that would make an effect meaningless (a division by zero, negative inertia...).
+_EFFECT_LIMITS = {
+    "cornering_drag.cornering_stiffness_n_per_rad": ("> 0", lambda x: x > 0),
+    "traction_limit.cg_height_m": ("> 0", lambda x: x > 0),
+    "rotating_inertia.engine_inertia_kg_m2": (">= 0", lambda x: x >= 0),
+    "rotating_inertia.wheel_inertia_kg_m2": (">= 0", lambda x: x >= 0),
+    "shift_time.shift_time_s": (">= 0", lambda x: x >= 0),
+    "power_loss.torque_scale": ("> 0", lambda x: x > 0),
+}
+
+# Vehicle field -> (TOML section, TOML key, file units per SI unit).
+_FILE_KEYS: dict[str, tuple[str, str, float]] = {
+    "name": ("vehicle", "name", 1.0),
+    "mass": ("vehicle", "mass_kg", 1.0),
+    "drive": ("vehicle", "drive", 1.0),
+    "drag_coefficient": ("aero", "drag_coefficient", 1.0),
+    "frontal_area": ("aero", "frontal_area_m2", 1.0),
+    "air_density": ("aero", "air_density_kg_m3", 1.0),
+    "friction_coefficient": ("tyres", "friction_coefficient", 1.0),
+    "wheel_radius": ("tyres", "rolling_radius_m", 1.0),
+    "rolling_resistance_u0": ("tyres", "rolling_resistance_u0", 1.0),
+    "rolling_resistance_u1": ("tyres", "rolling_resistance_u1_s2_m2", 1.0),
+    "driveline_efficiency": ("powertrain", "driveline_efficiency", 1.0),
+    "final_drive_ratio": ("powertrain", "final_drive_ratio", 1.0),
+    "gear_ratios": ("powertrain", "gear_ratios", 1.0),
+    "engine_speed_table": ("powertrain", "engine_speed_rpm", 1.0 / RPM),
+    "engine_torque_table": ("powertrain", "engine_torque_nm", 1.0),
+    "rev_limit": ("powertrain", "rev_limit_rpm", 1.0 / RPM),
+    "shift_speed": ("powertrain", "shift_rpm", 1.0 / RPM),
+    "max_brake_force": ("brakes", "max_force_n", 1.0),
+    "cg_height": ("chassis", "cg_height_m", 1.0),
+    "wheelbase": ("chassis", "wheelbase_m", 1.0),
+    "front_weight_fraction": ("chassis", "front_weight_fraction", 1.0),
+}
+_SECTIONS = ("vehicle", "aero", "tyres", "powertrain", "brakes", "chassis", "effects")
+_OPTIONAL_SECTIONS = ("chassis", "effects")
+_STRING_FIELDS = ("name", "drive")
+_LIST_FIELDS = ("gear_ratios", "engine_speed_table", "engine_torque_table")
+_CHASSIS_FIELDS = ("cg_height", "wheelbase", "front_weight_fraction")
+
+
+@dataclass(frozen=True)
+class Chassis:
+    """Static geometry needed by load-transfer effects."""
+
+    cg_height: float              # m
+    wheelbase: float              # m
+    front_weight_fraction: float  # 0..1, static
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """The paper's point-mass car; every value SI, validated on construction."""
+
+    name: str
+    mass: float
+    drive: str
+    drag_coefficient: float
+    frontal_area: float
+    air_density: float
+    friction_coefficient: float
+    wheel_radius: float
+    rolling_resistance_u0: float
+    rolling_resistance_u1: float
+    driveline_efficiency: float
+    final_drive_ratio: float
+    gear_ratios: tuple[float, ...]
+    engine_speed_table: tuple[float, ...]
+    engine_torque_table: tuple[float, ...]
+    rev_limit: float
+    shift_speed: float
+    max_brake_force: float
+    gravity: float = 9.81
+    chassis: Chassis | None = None
+    # hash=False: a frozen dataclass hashes its fields and a dict cannot be hashed.
+    effects: Mapping[str, Mapping[str, float]] = field(default_factory=dict, hash=False)
+
+    def __post_init__(self):
+        # Normalise numbers to float and sequences to tuples, so that a vehicle built from
+        # lists, arrays or numpy scalars equals the same vehicle loaded from a file.
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.name in _LIST_FIELDS:
+                if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__iter__"):
+                    raise VehicleError(f"vehicle {self.name!r}: {f.name} must be a list of numbers")
+                object.__setattr__(self, f.name, tuple(_as_float(x) for x in value))
+            elif f.name not in ("name", "drive", "chassis", "effects"):
+                object.__setattr__(self, f.name, _as_float(value))
+        if not isinstance(self.effects, Mapping) or not all(
+            isinstance(p, Mapping) for p in self.effects.values()
+        ):
+            raise VehicleError(f"vehicle {self.name!r}: effects must map names to parameter tables")
+        object.__setattr__(
+            self, "effects", {k: {p: _as_float(x) for p, x in v.items()} for k, v in self.effects.items()}
+        )
+        values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        _check_values(values, _Where(f"vehicle {self.name!r}", file_layout=False))
+
+    def with_params(self, **changes) -> "Vehicle":
+        """Copy with fields changed; ``"effect.param"`` keys (use ``**{...}``) set effect parameters."""
+        effects = {k: dict(v) for k, v in self.effects.items()}
+        plain = {}
+        for key, value in changes.items():
+            if "." in key:
+                effect, param = key.split(".", 1)
+                effects.setdefault(effect, {})[param] = value
+            elif key in _FIELD_NAMES:
+                plain[key] = value
+            else:
+                raise VehicleError(f"vehicle {self.name!r}: unknown vehicle parameter {key!r}")
+        if effects != self.effects:
+            plain["effects"] = effects
+        return dataclasses.replace(self, **plain)
+
+    def engine_torque(self, engine_speed) -> np.ndarray:
+        """Full-load torque [N m] at ``engine_speed`` [rad/s], linear, held constant past the table."""
+        return np.interp(engine_speed, self.engine_speed_table, self.engine_torque_table)
+
+    @property
+    def overall_ratios(self) -> np.ndarray:
+        """Engine-to-wheel ratio of every gear (gearbox times final drive)."""
+        return np.asarray(self.gear_ratios) * self.final_drive_ratio
+
+
+def _as_float(x):
+    """float(x) for real numbers; anything else is left for the validation to report."""
+    if isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_)):
+        return float(x)
+    return x
+
+
+_FIELD_NAMES = {f.name for f in dataclasses.fields(Vehicle)} - {"effects"}
+
+
+# --------------------------------------------------------------------------- validation
+
+
+@dataclass
+class _Where:
+    """Names a value either by its TOML key (file context) or by its field (Python context)."""
+
+    source: str
+    file_layout: bool
+
+    def key(self, name: str) -> str:
+        if not self.file_layout:
+            return name
+        if name not in _FILE_KEYS:  # an effect or "effect.param"
+            return f"[effects] {name}"
+        section, key, _ = _FILE_KEYS[name]
+        return f"[{section}] {key}"
+
+    def shown(self, name: str, value: float) -> str:
+        """A value in the units the reader wrote it in."""
+        scale = _FILE_KEYS[name][2] if self.file_layout and name in _FILE_KEYS else 1.0
+        return f"{value * scale:g}" if scale != 1.0 else repr(value)
+
+    def fail(self, name: str, problem: str) -> VehicleError:
+        return VehicleError(f"{self.source}: {self.key(name)} {problem}")
+
+
+def _check_values(v: dict, where: _Where) -> None:
+    """Physical sanity of SI values; raises VehicleError naming the first bad key."""
+
+    def number(name, value=None):
+        value = v[name] if value is None else value
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+            raise where.fail(name, f"must be a number (got {value!r})")
+        if not math.isfinite(value):
+            raise where.fail(name, f"must be finite (got {value!r})")
+        return float(value)
+
+    def positive(name):
+        if not number(name) > 0:
+            raise where.fail(name, f"must be > 0 (got {where.shown(name, v[name])})")
+
+    def non_negative(name):
+        if not number(name) >= 0:
+            raise where.fail(name, f"must be >= 0 (got {where.shown(name, v[name])})")
+
+    if not isinstance(v["name"], str) or not v["name"].strip():
+        raise where.fail("name", f"must be a non-empty string (got {v['name']!r})")
+    if v["drive"] not in DRIVES:
+        raise where.fail("drive", f"must be one of {', '.join(DRIVES)} (got {v['drive']!r})")
+    for name in ("mass", "frontal_area", "air_density", "friction_coefficient", "wheel_radius",
+                 "final_drive_ratio", "max_brake_force", "gravity", "rev_limit", "shift_speed"):
+        positive(name)
+    for name in ("drag_coefficient", "rolling_resistance_u0", "rolling_resistance_u1"):
+        non_negative(name)
+    eta = number("driveline_efficiency")
+    if not 0 < eta <= 1:
+        raise where.fail("driveline_efficiency", f"must be in (0, 1] (got {eta!r})")
+
+    gears = [number("gear_ratios", g) for g in v["gear_ratios"]]
+    if not 1 <= len(gears) <= MAX_GEARS:
+        raise where.fail("gear_ratios", f"must list 1 to {MAX_GEARS} gears (got {len(gears)})")
+    for i, g in enumerate(gears):
+        if not g > 0:
+            raise where.fail("gear_ratios", f"must all be > 0 (gear {i + 1} is {g!r})")
+    for i in range(1, len(gears)):
+        if not gears[i] < gears[i - 1]:
+            raise where.fail("gear_ratios", f"must decrease strictly from first gear up "
+                                            f"(gear {i} is {gears[i - 1]!r}, gear {i + 1} is {gears[i]!r})")
+
+    speeds = [number("engine_speed_table", w) for w in v["engine_speed_table"]]
+    torques = [number("engine_torque_table", t) for t in v["engine_torque_table"]]
+    if len(speeds) != len(torques):
+        raise where.fail("engine_torque_table", f"has {len(torques)} values but "
+                         f"{where.key('engine_speed_table')} has {len(speeds)}")
+    if not 2 <= len(speeds) <= MAX_TABLE_POINTS:
+        raise where.fail("engine_speed_table",
+                         f"must have 2 to {MAX_TABLE_POINTS} points (got {len(speeds)})")
+    if speeds[0] < 0:
+        raise where.fail("engine_speed_table",
+                         f"must be >= 0 (got {where.shown('engine_speed_table', speeds[0])})")
+    for i in range(1, len(speeds)):
+        if not speeds[i] > speeds[i - 1]:
+            raise where.fail("engine_speed_table", f"must increase strictly (point {i} is "
+                             f"{where.shown('engine_speed_table', speeds[i - 1])}, point {i + 1} is "
+                             f"{where.shown('engine_speed_table', speeds[i])})")
+    for i, t in enumerate(torques):
+        if t < 0:
+            raise where.fail("engine_torque_table", f"must be >= 0 at full load (point {i + 1} is {t!r})")
+    # The rev limit may lie past the table end (torque is held there), but not before its start.
+    if not v["rev_limit"] > speeds[0]:
+        raise where.fail("rev_limit", f"must be above the first table speed "
+                         f"{where.shown('rev_limit', speeds[0])} (got {where.shown('rev_limit', v['rev_limit'])})")
+    if not v["shift_speed"] <= v["rev_limit"]:
+        raise where.fail("shift_speed", f"must be <= {where.key('rev_limit')} (got "
+                         f"{where.shown('shift_speed', v['shift_speed'])} > {where.shown('rev_limit', v['rev_limit'])})")
+    if not v["shift_speed"] > speeds[0]:
+        raise where.fail("shift_speed", f"must be above the first table speed "
+                         f"{where.shown('shift_speed', speeds[0])} (got {where.shown('shift_speed', v['shift_speed'])})")
+
+    chassis = v["chassis"]
+    if chassis is not None:
+        if not isinstance(chassis, Chassis):
+            raise where.fail("cg_height", f"chassis must be a Chassis (got {chassis!r})")
+        cv = {name: getattr(chassis, name) for name in _CHASSIS_FIELDS}
+        for name in ("cg_height", "wheelbase"):
+            if not number(name, cv[name]) > 0:
+                raise where.fail(name, f"must be > 0 (got {cv[name]!r})")
+        fraction = number("front_weight_fraction", cv["front_weight_fraction"])
+        if not 0 < fraction < 1:
+            raise where.fail("front_weight_fraction", f"must be in (0, 1) (got {fraction!r})")
+
+    for effect, params in v["effects"].items():
+        if effect not in EFFECT_PARAMETERS:
+            raise where.fail(effect, f"is not a known effect (known: {', '.join(EFFECT_PARAMETERS)})")
+        expected = EFFECT_PARAMETERS[effect]
+        for param in params:
+            if param not in expected:
+                raise where.fail(f"{effect}.{param}", f"is not a parameter of {effect} "
+                                 f"(expected {', '.join(expected)})")
+        for param in expected:
+            key = f"{effect}.{param}"
+            if param not in params:
+                raise where.fail(key, "is missing")
+            value = number(key, params[param])
+            if key in _EFFECT_LIMITS and not _EFFECT_LIMITS[key][1](value):
+                raise where.fail(key, f"must be {_EFFECT_LIMITS[key][0]} (got {value!r})")
+        if effect == "traction_limit" and chassis is None:
+            raise where.fail(effect, "needs a [chassis] section (wheelbase and weight distribution)")
+
+
+# --------------------------------------------------------------------------- dict <-> Vehicle
+
+
+def vehicle_from_dict(data: dict, source: str = "<dict>") -> Vehicle:
+    """Vehicle from the TOML layout (as parsed by tomllib); rpm become rad/s."""
+    where = _Where(source, file_layout=True)
+    if not isinstance(data, Mapping):
+        raise VehicleError(f"{source}: expected a table of sections, got {type(data).__name__}")
+    for section in data:
+        if section not in _SECTIONS:
+            raise VehicleError(f"{source}: unknown section [{section}] (expected one of {', '.join(_SECTIONS)})")
+        if not isinstance(data[section], Mapping):
+            raise VehicleError(f"{source}: [{section}] must be a table (got {data[section]!r})")
+
+    values: dict = {}
+    chassis_present = "chassis" in data
+    for section in _SECTIONS[:-1]:
+        if section not in data:
+            if section in _OPTIONAL_SECTIONS:
+                continue
+            raise VehicleError(f"{source}: missing section [{section}]")
+        table = data[section]
+        fields = [f for f, (sec, _, _) in _FILE_KEYS.items() if sec == section]
+        keys = {_FILE_KEYS[f][1]: f for f in fields}
+        for key in table:
+            if key not in keys:
+                raise VehicleError(f"{source}: [{section}] unknown key {key!r} (expected {', '.join(keys)})")
+        for key, name in keys.items():
+            if key not in table:
+                raise where.fail(name, "is missing")
+            values[name] = _parse_value(name, table[key], where)
+
+    effects = data.get("effects", {})
+    parsed_effects = {}
+    for effect, params in effects.items():
+        if not isinstance(params, Mapping):
+            raise where.fail(effect, f"must be a table of parameters, e.g. {{ ... }} (got {params!r})")
+        parsed_effects[effect] = dict(params)
+    values["effects"] = parsed_effects
+    values["chassis"] = (Chassis(*(values.pop(n) for n in _CHASSIS_FIELDS)) if chassis_present else None)
+    values["gravity"] = 9.81
+
+    # Same checks as Vehicle.__post_init__, but with the file's key names and units in the message.
+    _check_values(values, where)
+    return Vehicle(**values)
+
+
+def _parse_value(name: str, raw, where: _Where):
+    """Type check one TOML value and convert it to SI."""
+    scale = _FILE_KEYS[name][2]
+    if name in _STRING_FIELDS:
+        if not isinstance(raw, str):
+            raise where.fail(name, f"must be a string (got {raw!r})")
+        return raw
+
+    def as_number(x):
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            raise where.fail(name, f"must be {'a list of numbers' if name in _LIST_FIELDS else 'a number'} "
+                                   f"(got {x!r}{' in the list' if name in _LIST_FIELDS else ''})")
+        if not math.isfinite(x):
+            raise where.fail(name, f"must be finite (got {x!r})")
+        return float(x) / scale
+
+    if name in _LIST_FIELDS:
+        if not isinstance(raw, list):
+            raise where.fail(name, f"must be a list of numbers (got {raw!r})")
+        return tuple(as_number(x) for x in raw)
+    return as_number(raw)
+
+
+def vehicle_to_dict(v: Vehicle) -> dict:
+    """The TOML layout of ``v`` (inverse of :func:`vehicle_from_dict`); rad/s become rpm."""
+    out: dict = {}
+    for name, (section, key, scale) in _FILE_KEYS.items():
+        if section == "chassis":
+            continue
+        value = getattr(v, name)
+        if name in _LIST_FIELDS:
+            value = [_to_file_units(x, scale) for x in value]
+        elif name not in _STRING_FIELDS:
+            value = _to_file_units(value, scale)
+        out.setdefault(section, {})[key] = value
+    if v.chassis is not None:
+        out["chassis"] = {_FILE_KEYS[n][1]: float(getattr(v.chassis, n)) for n in _CHASSIS_FIELDS}
+    if v.effects:
+        out["effects"] = {k: dict(p) for k, p in v.effects.items()}
+    return out
+
+
+def _to_file_units(si: float, scale: float) -> float:
+    """Shortest decimal in file units that converts back to exactly ``si`` (7500 rpm, not 7500.000000000001)."""
+    if scale == 1.0:
+        return float(si)
+    exact = si * scale
+    for digits in range(6, 18):
+        candidate = float(f"{exact:.{digits}g}")
+        if candidate / scale == si:
+            return candidate
+    return exact
+
+
+# --------------------------------------------------------------------------- files
+
+
+def load_vehicle(path: str | os.PathLike) -> Vehicle:
+    """Read and validate a vehicle TOML file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise VehicleError(f"{path}: vehicle file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise VehicleError(f"{path}: cannot read vehicle file ({exc})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        detail = str(exc).replace("\n", " ")
+        raise VehicleError(f"{path.name}: not valid TOML: {detail}") from None
+    return vehicle_from_dict(data, source=path.name)
+
+
+def save_vehicle(v: Vehicle, path: str | os.PathLike) -> Path:
+    """Write ``v`` as TOML (atomically) and return the path."""
+    return atomic_write_text(path, dumps_toml(vehicle_to_dict(v)))
+
+
+def dumps_toml(data: dict) -> str:
+    """TOML text for the vehicle layout: tables of scalars and lists, effects as inline tables."""
+    lines = ["# lapsim vehicle file: SI units except engine speeds in rpm"]
+    for section, table in data.items():
+        lines += ["", f"[{section}]"]
+        for key, value in table.items():
+            lines.append(f"{_toml_key(key)} = {_toml_value(value)}")
+    return "\n".join(lines) + "\n"
+
+
+def _toml_key(key: str) -> str:
+    bare = key and all(c.isascii() and (c.isalnum() or c in "_-") for c in key)
+    return key if bare else json.dumps(key)
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value)  # JSON string escapes are valid TOML basic-string escapes
+    if isinstance(value, (int, float)):
+        if not math.isfinite(value):
+            raise VehicleError(f"cannot write non-finite value {value!r} to TOML")
+        return repr(float(value))
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in value) + "]"
+    if isinstance(value, Mapping):
+        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in value.items()) + " }"
+    raise VehicleError(f"cannot write {type(value).__name__} value {value!r} to TOML")
