@@ -13,6 +13,7 @@ temporary file, so a failed build never leaves half an FMU behind.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
 import os
 import shutil
@@ -133,6 +134,7 @@ def _build_with_casadi(model_name: str, library: Path) -> dict[str, bytes]:
             opts["description"] = variable.description
         return opts
 
+    _expand_to_scalar_graph(model)
     for p in model.parameters:
         dae.add(p.name, "parameter", "tunable", p.symbol, options(p, start=p.start))
     for u in model.inputs:
@@ -166,6 +168,26 @@ def _build_with_casadi(model_name: str, library: Path) -> dict[str, bytes]:
     return members
 
 
+def _expand_to_scalar_graph(model) -> None:
+    """Rewrite the model's expressions as one call of an SX (scalar) function.
+
+    pymoca unrolls a Modelica ``for`` loop into nested ``map`` calls that each evaluate
+    every iteration; expanding to SX keeps only the operations an output needs, which
+    makes the generated C code several times faster.
+    """
+    import casadi as ca
+
+    symbols = [v.symbol for v in model.states + model.inputs + model.parameters]
+    names = list(model.outputs)
+    expressions = list(model.state_derivatives) + [model.outputs[n] for n in names] + list(model.event_indicators)
+    expanded = ca.Function("lapsim_model", symbols, expressions).expand()
+    results = expanded.call(symbols)
+    n_x, n_y = len(model.state_derivatives), len(names)
+    model.state_derivatives = results[:n_x]
+    model.outputs = dict(zip(names, results[n_x : n_x + n_y]))
+    model.event_indicators = results[n_x + n_y :]
+
+
 def _finish_model_description(xml: bytes, model_name: str, sources_sha256: str, experiment) -> bytes:
     """Make casadi's model description pass fmpy's validation and carry the build facts."""
     import casadi as ca
@@ -190,9 +212,8 @@ def _finish_model_description(xml: bytes, model_name: str, sources_sha256: str, 
     position = list(root).index(variables)
     root.insert(position, definitions)
     if experiment:
-        attrs = {k: repr(float(experiment[k])) for k in ("StartTime", "StopTime", "Tolerance") if k in experiment}
-        if "Interval" in experiment:
-            attrs["StepSize"] = repr(float(experiment["Interval"]))
+        names = {"StartTime": "startTime", "StopTime": "stopTime", "Tolerance": "tolerance", "Interval": "stepSize"}
+        attrs = {names[k]: repr(float(v)) for k, v in experiment.items() if k in names}
         root.insert(position + 1, ET.Element("DefaultExperiment", attrs))
 
     # States start at their given values (initial="exact"), so they are no initial unknowns.
@@ -201,7 +222,15 @@ def _finish_model_description(xml: bytes, model_name: str, sources_sha256: str, 
     for element in list(structure):
         if element.tag == "InitialUnknown" and element.get("valueReference") in exact:
             structure.remove(element)
+    # casadi draws a random token; the binary never checks it, so derive it from the
+    # description itself and two builds of the same sources agree.
+    root.set("instantiationToken", "")
+    stamp = root.attrib.pop("generationDateAndTime", None)
     ET.indent(root, space="  ")
+    token = hashlib.sha256(ET.tostring(root, encoding="utf-8")).hexdigest()[:32]
+    root.set("instantiationToken", token)
+    if stamp is not None:
+        root.set("generationDateAndTime", stamp)
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
 
 

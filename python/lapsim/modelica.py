@@ -215,6 +215,8 @@ def flatten(model_name: str, library: Path = MODELICA_DIR / LIBRARY_NAME) -> Fla
         raise
     except Exception as error:  # pymoca raises bare Exceptions for semantic errors
         first = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        if "is not an array" in first:
+            first += " (pymoca loses the dimensions of arrays of derived types: declare Real x[n](each unit = ...))"
         raise BuildError(f"{model_path}: pymoca cannot flatten {model_name}: {first}") from None
 
     descriptions, experiment = _annotations(model_path)
@@ -248,7 +250,7 @@ def _to_flat_model(model, model_name: str, descriptions, experiment) -> FlatMode
                 scalars = [ca.MX.sym(n) for n in names]
             for scalar_name, scalar, value in zip(names, scalars, values):
                 parameters.append(
-                    FlatVariable(scalar_name, scalar, float(value), variable.unit or "", descriptions.get(name, ""))
+                    FlatVariable(scalar_name, scalar, float(value), getattr(variable, "unit", "") or "", descriptions.get(name, ""))
                 )
             top_symbols.append(variable.symbol)
             top_values.append(ca.vertcat(*scalars) if len(scalars) > 1 else scalars[0])
@@ -288,22 +290,19 @@ def _to_flat_model(model, model_name: str, descriptions, experiment) -> FlatMode
     if model.initial_equations:
         raise BuildError(f"{model_name}: 'initial equation' sections are not supported; use start values")
 
-    states = [
-        FlatVariable(v.symbol.name(), v.symbol, float(_numeric(v.start)[0]) if _numeric(v.start) is not None else 0.0, v.unit or "")
-        for v in model.states
-    ]
-    derivatives = [d.symbol for d in model.der_states]
-    algebraics = [FlatVariable(v.symbol.name(), v.symbol, 0.0, v.unit or "") for v in model.alg_states]
-    inputs = []
-    for v in model.inputs:
+    def variable(v) -> FlatVariable:
+        name = v.symbol.name()
         start = _numeric(v.start)
-        inputs.append(FlatVariable(v.symbol.name(), v.symbol, float(start[0]) if start is not None and start.size else 0.0, v.unit or "", descriptions.get(v.symbol.name(), "")))
+        return FlatVariable(
+            name, v.symbol, float(start[0]) if start is not None and start.size else 0.0,
+            getattr(v, "unit", "") or "", descriptions.get(name, ""),
+        )
+
+    states = [variable(v) for v in model.states]
+    derivatives = [d.symbol for d in model.der_states]
+    algebraics = [variable(v) for v in model.alg_states]
+    inputs = [variable(v) for v in model.inputs]
     outputs = list(model.outputs)
-    for variable in algebraics + states:
-        start = next((o for o in model.alg_states if o.symbol.name() == variable.name), None)
-        if start is not None and _numeric(start.start) is not None and _numeric(start.start).size:
-            variable.start = float(_numeric(start.start)[0])
-        variable.description = descriptions.get(variable.name, "")
     return FlatModel(
         name=model_name,
         states=states,

@@ -1,6 +1,6 @@
 within LapSim.Examples;
 model WideOpenThrottle "Standing start at wide-open throttle, shifting up by road speed"
-  parameter LapSim.Types.Velocity shift_speeds[5] = {15.5, 22.1, 28.7, 35.8, 43.0} "Road speeds of the upshifts 1-2 .. 5-6";
+  parameter Real shift_speeds[5](each unit = "m/s") = {15.5, 22.1, 28.7, 35.8, 43.0} "Road speeds of the upshifts 1-2 .. 5-6";
   LapSim.Vehicles.PointMassCar car;
 equation
   car.throttle = 1;

@@ -1,0 +1,227 @@
+"""Load the lapsim FMU with fmpy and step it under an external controller.
+
+``CarFmu`` extracts and reads an FMU once; ``CarFmu.session()`` instantiates it and
+gives a ``Session`` that a driver steps: set the inputs, advance to the next control
+time with CVODE (fmpy's SUNDIALS binding), read the outputs. An input change is handled
+as an event (event mode, discrete update, solver reset), so the states stay continuous
+across control steps and the integrator never steps over a gear change.
+
+FMI 3.0 Model Exchange (the casadi build) and FMI 2.0 Model Exchange (an OpenModelica
+build) are both accepted.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+from .build import default_fmu_path, fmu_source_hash
+from .errors import FmuError
+from .modelica import LIBRARY_NAME, MODELICA_DIR, source_hash
+
+N_GEARS = 6
+N_TABLE = 16
+INPUTS = ("throttle", "brake_force", "gear")
+OUTPUTS = ("v", "s", "a_x", "engine_speed", "engine_torque", "traction_force", "drag_force", "rolling_force")
+
+
+def check_fmu_current(path: str | os.PathLike, library: Path = MODELICA_DIR / LIBRARY_NAME) -> None:
+    """Raise FmuError when the FMU was built from other Modelica sources than ``library``."""
+    recorded = fmu_source_hash(path)
+    if recorded is None or not Path(library).is_dir():
+        return  # a foreign FMU, or no sources to compare against
+    if recorded != source_hash(library):
+        raise FmuError(f"{path} is stale: the Modelica sources changed since it was built; run 'lapsim build-fmu'")
+
+
+def fmu_parameters(vehicle) -> dict[str, float]:
+    """Start values that put ``vehicle`` (a lapsim.vehicle.Vehicle) into the FMU."""
+    gears = list(vehicle.gear_ratios)
+    if not 1 <= len(gears) <= N_GEARS:
+        raise FmuError(f"the FMU takes 1..{N_GEARS} gears, vehicle has {len(gears)}")
+    speeds = list(vehicle.engine_speed_table)
+    torques = list(vehicle.engine_torque_table)
+    if len(speeds) > N_TABLE:
+        raise FmuError(f"the FMU takes at most {N_TABLE} torque-table points, vehicle has {len(speeds)}")
+    # Pad the table past its end with the last torque: identical to clamping.
+    while len(speeds) < N_TABLE:
+        speeds.append(speeds[-1] + 1.0)
+        torques.append(torques[-1])
+    gears += [gears[-1]] * (N_GEARS - len(gears))
+    values = {
+        "mass": vehicle.mass,
+        "drag_coefficient": vehicle.drag_coefficient,
+        "frontal_area": vehicle.frontal_area,
+        "air_density": vehicle.air_density,
+        "driveline_efficiency": vehicle.driveline_efficiency,
+        "rolling_resistance_u0": vehicle.rolling_resistance_u0,
+        "rolling_resistance_u1": vehicle.rolling_resistance_u1,
+        "wheel_radius": vehicle.wheel_radius,
+        "final_drive_ratio": vehicle.final_drive_ratio,
+        "rev_limit": vehicle.rev_limit,
+        "gravity": vehicle.gravity,
+    }
+    values.update({f"gear_ratio[{i + 1}]": g for i, g in enumerate(gears)})
+    values.update({f"engine_speed_table[{i + 1}]": w for i, w in enumerate(speeds)})
+    values.update({f"engine_torque_table[{i + 1}]": t for i, t in enumerate(torques)})
+    return {k: float(v) for k, v in values.items()}
+
+
+class _NoInput:
+    """fmpy's CVodeSolver wants an input object; the driver sets inputs itself."""
+
+    def apply(self, time, continuous=True, discrete=True, after_event=False):
+        return None
+
+
+class CarFmu:
+    """An extracted lapsim FMU, ready to be instantiated many times."""
+
+    def __init__(self, path: str | os.PathLike | None = None, check_current: bool = True):
+        from fmpy import extract, read_model_description
+
+        self.path = Path(path) if path is not None else default_fmu_path()
+        if not self.path.is_file():
+            raise FmuError(f"FMU not found: {self.path}; build it with 'lapsim build-fmu'")
+        if check_current:
+            check_fmu_current(self.path)
+        try:
+            self.description = read_model_description(str(self.path), validate=False)
+        except Exception as error:  # fmpy raises plain Exceptions for broken archives
+            raise FmuError(f"{self.path}: not a readable FMU ({str(error).splitlines()[0]})") from None
+        if self.description.modelExchange is None:
+            raise FmuError(f"{self.path}: the FMU has no Model Exchange interface")
+        self.fmi3 = self.description.fmiVersion.startswith("3")
+        self.references = {v.name: v.valueReference for v in self.description.modelVariables}
+        missing = [n for n in INPUTS + OUTPUTS if n not in self.references]
+        if missing:
+            raise FmuError(f"{self.path}: not a lapsim car FMU, missing variables {', '.join(missing)}")
+        self.parameter_names = [v.name for v in self.description.modelVariables if v.causality == "parameter"]
+        self._unzipped = extract(str(self.path), unzipdir=tempfile.mkdtemp(prefix="lapsim-fmu-"))
+
+    def __del__(self):
+        unzipped = getattr(self, "_unzipped", None)
+        if unzipped:
+            shutil.rmtree(unzipped, ignore_errors=True)
+
+    def session(self, parameters: Mapping[str, float] | None = None, *, v0: float = 0.0, s0: float = 0.0,
+                relative_tolerance: float = 1e-6, max_step: float = 0.5) -> "Session":
+        return Session(self, dict(parameters or {}), v0, s0, relative_tolerance, max_step)
+
+
+class Session:
+    """One instantiated, initialised FMU in continuous-time mode under an external controller."""
+
+    def __init__(self, car: CarFmu, parameters: dict, v0: float, s0: float, rtol: float, max_step: float):
+        from fmpy.fmi2 import FMU2Model
+        from fmpy.fmi3 import FMU3Model
+        from fmpy.sundials import CVodeSolver
+
+        unknown = sorted(set(parameters) - set(car.parameter_names))
+        if unknown:
+            raise FmuError(f"{car.path}: unknown FMU parameter(s) {', '.join(unknown)}")
+        bad = [k for k, v in parameters.items() if not np.isfinite(v)]
+        if bad:
+            raise FmuError(f"FMU parameter(s) {', '.join(bad)} must be finite numbers")
+        self.car = car
+        md = car.description
+        kwargs = dict(guid=md.guid, unzipDirectory=car._unzipped,
+                      modelIdentifier=md.modelExchange.modelIdentifier, instanceName="lapsim")
+        self.fmu = FMU3Model(**kwargs) if car.fmi3 else FMU2Model(**kwargs)
+        self.fmu.instantiate()
+        self.time = 0.0
+        refs = car.references
+        self._input_refs = [refs[n] for n in INPUTS]
+        self._output_refs = [refs[n] for n in OUTPUTS]
+        self.inputs = np.array([0.0, 0.0, 1.0])
+        if car.fmi3:
+            self.fmu.enterInitializationMode(startTime=0.0)
+        else:
+            self.fmu.setupExperiment(startTime=0.0)
+            self.fmu.enterInitializationMode()
+        values = dict(parameters, v=float(v0), s=float(s0))
+        self.fmu.setReal([refs[k] for k in values], list(values.values())) if not car.fmi3 else \
+            self.fmu.setFloat64([refs[k] for k in values], list(values.values()))
+        self._set_inputs(self.inputs)
+        self.fmu.exitInitializationMode()
+        self._update_discrete_states()
+        self.fmu.enterContinuousTimeMode()
+        nx = md.numberOfContinuousStates
+        nz = md.numberOfEventIndicators
+        self.solver = CVodeSolver(
+            nx=nx, nz=nz,
+            get_x=self.fmu.getContinuousStates, set_x=self.fmu.setContinuousStates,
+            get_dx=self.fmu.getContinuousStateDerivatives if car.fmi3 else self.fmu.getDerivatives,
+            get_z=self.fmu.getEventIndicators,
+            get_nominals=self.fmu.getNominalsOfContinuousStates,
+            set_time=self.fmu.setTime, startTime=0.0, maxStep=max_step,
+            relativeTolerance=rtol, input=_NoInput(),
+        )
+
+    def _set_inputs(self, values) -> None:
+        setter = self.fmu.setFloat64 if self.car.fmi3 else self.fmu.setReal
+        setter(self._input_refs, [float(v) for v in values])
+
+    def _update_discrete_states(self) -> None:
+        update = self.fmu.updateDiscreteStates if self.car.fmi3 else self.fmu.newDiscreteStates
+        while True:
+            result = update()
+            needs_update, terminate = result[0], result[1]
+            if terminate:
+                raise FmuError("the FMU requested termination")
+            if not needs_update:
+                break
+
+    def _event(self, new_inputs=None) -> None:
+        self.fmu.enterEventMode()
+        if new_inputs is not None:
+            self._set_inputs(new_inputs)
+        self._update_discrete_states()
+        self.fmu.enterContinuousTimeMode()
+        self.solver.reset(self.time)
+
+    def set_inputs(self, throttle: float, brake_force: float, gear: float) -> None:
+        new = np.array([throttle, brake_force, gear], dtype=float)
+        if not np.all(np.isfinite(new)):
+            raise FmuError(f"non-finite FMU input {new.tolist()}")
+        if np.array_equal(new, self.inputs):
+            return
+        self.inputs = new
+        self._event(new)
+
+    def advance(self, t_next: float) -> None:
+        """Integrate to ``t_next``, stopping and restarting at every state event."""
+        while self.time < t_next - 1e-12:
+            state_event, _, reached = self.solver.step(self.time, t_next)
+            self.time = reached
+            self.fmu.setTime(reached)
+            step_event = False
+            if self.car.fmi3:
+                step_event, terminate = self.fmu.completedIntegratorStep()
+            else:
+                step_event, terminate = self.fmu.completedIntegratorStep()
+            if terminate:
+                raise FmuError("the FMU requested termination")
+            if state_event or step_event:
+                self._event()
+
+    def outputs(self) -> dict[str, float]:
+        getter = self.fmu.getFloat64 if self.car.fmi3 else self.fmu.getReal
+        return dict(zip(OUTPUTS, getter(self._output_refs)))
+
+    def close(self) -> None:
+        try:
+            self.fmu.terminate()
+        finally:
+            self.fmu.freeInstance()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
