@@ -2,6 +2,7 @@
 
 import dataclasses
 import math
+import pickle
 import tomllib
 from pathlib import Path
 
@@ -64,8 +65,11 @@ def test_save_load_round_trip_is_exact(tmp_path, path):
     v = load_vehicle(path)
     out = save_vehicle(v, tmp_path / "copy.toml")
     assert load_vehicle(out) == v
-    # The rpm survive as the numbers written by hand, not 7500.000000000001.
-    assert tomllib.loads(out.read_text())["powertrain"]["rev_limit_rpm"] == v.rev_limit / RPM
+    # The rpm survive as the numbers written by hand (7500, not 7500.000000000001).
+    written = tomllib.loads(out.read_text())["powertrain"]
+    original = tomllib.loads(Path(path).read_text())["powertrain"]
+    for key in ("engine_speed_rpm", "rev_limit_rpm", "shift_rpm"):
+        assert written[key] == original[key]
 
 
 def test_round_trip_with_effects_and_odd_values(tmp_path):
@@ -106,6 +110,8 @@ def test_with_params_validates_and_keeps_vehicle_frozen():
     with pytest.raises(VehicleError, match="driveline_efficiency"):
         dataclasses.replace(v, driveline_efficiency=1.5)
     assert v.with_params(gravity=9.80665).gravity == 9.80665
+    assert w.with_params(effects={}).effects == {}
+    assert pickle.loads(pickle.dumps(w)) == w     # batches may be split over processes
 
 
 def test_exact_message_for_bad_friction(raw):

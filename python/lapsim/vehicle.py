@@ -149,7 +149,10 @@ class Vehicle:
 
     def with_params(self, **changes) -> "Vehicle":
         """Copy with fields changed; ``"effect.param"`` keys (use ``**{...}``) set effect parameters."""
-        effects = {k: dict(v) for k, v in self.effects.items()}
+        base = changes.pop("effects", self.effects)
+        if not isinstance(base, Mapping):
+            raise VehicleError(f"vehicle {self.name!r}: effects must map names to parameter tables")
+        effects = {k: dict(v) if isinstance(v, Mapping) else v for k, v in base.items()}
         plain = {}
         for key, value in changes.items():
             if "." in key:
