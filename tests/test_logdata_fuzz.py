@@ -8,7 +8,9 @@ remove data, never change it.
 
 from __future__ import annotations
 
+import atexit
 import math
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -29,6 +31,7 @@ FUZZ = settings(deadline=None, max_examples=60, derandomize=True, database=None,
 SPECS = {"aim": AIM_CHANNELS, "motec": MOTEC_CHANNELS}
 WRITERS = {"aim": write_aim_csv, "motec": write_motec_csv}
 _WORK = Path(tempfile.mkdtemp(prefix="lapsim-fuzz-"))
+atexit.register(shutil.rmtree, _WORK, ignore_errors=True)
 
 
 def _original() -> pd.DataFrame:
