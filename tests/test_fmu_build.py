@@ -29,14 +29,21 @@ PARAMETERS = (
 OUTPUTS = ["v", "s", "a_x", "engine_speed", "engine_torque", "traction_force", "drag_force", "rolling_force"]
 
 
-def test_committed_fmu_matches_the_modelica_sources():
-    assert COMMITTED.is_file(), "fmu/LapSim_PointMassCar.fmu is missing: run lapsim build-fmu"
-    assert fmu_source_hash(COMMITTED) == source_hash(LIBRARY), "stale FMU: run lapsim build-fmu and commit it"
+VARIANTS = ["LapSim.Vehicles.PointMassCar", "LapSim.Vehicles.ExtendedCar"]
 
 
-def test_committed_fmu_validates_and_dumps(capsys):
-    assert validate_fmu(str(COMMITTED)) == []
-    fmpy.dump(str(COMMITTED))
+@pytest.mark.parametrize("model", VARIANTS)
+def test_committed_fmus_match_the_modelica_sources(model):
+    fmu = default_fmu_path(model)
+    assert fmu.is_file(), f"{fmu} is missing: run lapsim build-fmu --all"
+    assert fmu_source_hash(fmu) == source_hash(LIBRARY), "stale FMU: run lapsim build-fmu --all and commit it"
+
+
+@pytest.mark.parametrize("model", VARIANTS)
+def test_committed_fmus_validate_and_dump(model, capsys):
+    fmu = str(default_fmu_path(model))
+    assert validate_fmu(fmu) == []
+    fmpy.dump(fmu)
     assert "Model Exchange" in capsys.readouterr().out
 
 

@@ -155,3 +155,30 @@ def test_bad_parameters_are_refused(name, value):
 
     with pytest.raises(FmuError):
         CarFmu(FMU).session({name: value})
+
+
+def test_extended_car_with_effects_off_is_the_base_car():
+    extended = str(default_fmu_path("LapSim.Vehicles.ExtendedCar"))
+    common = dict(stop_time=T_END, start_values=PARAMS, input=fmpy_input(SCHEDULE, T_END),
+                  relative_tolerance=1e-8, output_interval=0.1, output=["v", "s"])
+    variant = fmpy.simulate_fmu(extended, **common)
+    _, v_ref = reference_run(SCHEDULE, T_END, variant["time"])
+    assert np.max(np.abs(variant["v"] - v_ref)) <= 1e-4  # the same bound as the base car
+
+
+def test_extended_car_effects_act_as_their_equations_say():
+    """Downforce loads the tyres (more rolling resistance), grade and cornering drag resist."""
+    extended = CarFmu(default_fmu_path("LapSim.Vehicles.ExtendedCar"))
+    base = dict(PARAMS, rolling_resistance_u1=0.0)
+    cases = {
+        "downforce": (dict(base, lift_coefficient_area=2.0), {}, lambda v: 0.5 * 1.18 * 2.0 * v * v * 0.012),
+        "grade": (base, {"road_grade": 0.05}, lambda v: 1020 * 9.80665 * (np.sin(0.05) - 0.012 * (1 - np.cos(0.05)))),
+        "cornering": (dict(base, cornering_compliance=1e-5), {"curvature": 0.01},
+                      lambda v: 1e-5 * (1020 * v * v * 0.01) ** 2),
+    }
+    for name, (params, inputs, extra_force) in cases.items():
+        with extended.session(base, v0=30.0) as plain, extended.session(params, v0=30.0) as effect:
+            for session, extra in ((plain, {}), (effect, inputs)):
+                session.set_inputs(0.0, 0.0, 0.0, **extra)
+            a_plain, a_effect = plain.outputs()["a_x"], effect.outputs()["a_x"]
+        assert a_plain - a_effect == pytest.approx(extra_force(30.0) / 1020, rel=1e-9), name

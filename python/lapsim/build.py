@@ -31,6 +31,8 @@ from .modelica import LIBRARY_NAME, MODELICA_DIR, flatten, source_hash
 
 FMU_DIR = Path(__file__).resolve().parents[2] / "fmu"
 DEFAULT_MODEL = "LapSim.Vehicles.PointMassCar"
+EXTENDED_MODEL = "LapSim.Vehicles.ExtendedCar"
+VARIANTS = (DEFAULT_MODEL, EXTENDED_MODEL)
 HASH_MEMBER = "extra/org.lapsim.build/sources.sha256"
 _ZIP_DATE = (2020, 1, 1, 0, 0, 0)
 
@@ -51,6 +53,8 @@ _BASE_UNITS = {
     "s2/m2": {"s": 2, "m": -2},
     "kg.m2": {"kg": 1, "m": 2},
     "N/rad": {"kg": 1, "m": 1, "s": -2, "rad": -1},
+    "rad/N": {"kg": -1, "m": -1, "s": 2, "rad": 1},
+    "1/m": {"m": -1},
     "deg": {"rad": 1},
 }
 

@@ -65,6 +65,20 @@ def _alias_pairs(flat: FlatModel) -> dict[str, str]:
     return pairs
 
 
+def _solve_linear_block(jacobian: ca.MX, offset: ca.MX) -> ca.MX:
+    """Solve ``jacobian @ z = -offset`` symbolically.
+
+    MX ``solve`` would embed a numerical linear solver that cannot be expanded to the
+    scalar graph the FMU is generated from; a symbolic QR on SX can.
+    """
+    symbols = ca.symvar(ca.vertcat(ca.vec(jacobian), offset))
+    pieces = ca.Function("linear_block", symbols, [jacobian, offset]).expand()
+    scalar_symbols = [ca.SX.sym(s.name(), s.sparsity()) for s in symbols]
+    j_sx, offset_sx = pieces(*scalar_symbols)
+    solve = ca.Function("linear_block_solution", scalar_symbols, [ca.solve(ca.densify(j_sx), -offset_sx)])
+    return solve(*symbols)
+
+
 def _describe(symbols) -> str:
     names = [s.name() for s in symbols]
     return ", ".join(names[:8]) + (", ..." if len(names) > 8 else "")
@@ -129,7 +143,7 @@ def causalize(flat: FlatModel) -> ExplicitModel:
                 "only blocks linear in their unknowns can be solved without a Newton solver"
             )
         offset = ca.substitute([block_residual], [block_unknowns], [ca.DM.zeros(block_unknowns.shape)])[0]
-        solution = -offset / jacobian if len(cols) == 1 else ca.solve(jacobian, -offset)
+        solution = -offset / jacobian if len(cols) == 1 else _solve_linear_block(jacobian, offset)
         for k, c in enumerate(cols):
             solved_symbols.append(unknowns[c])
             solved_values.append(solution[k])

@@ -15,9 +15,12 @@ from .errors import LapsimError
 
 
 def _cmd_build_fmu(args) -> int:
-    from .build import main_build
+    from .build import VARIANTS, main_build
 
-    main_build(args.model, args.out, args.backend)
+    if args.all and args.out:
+        raise LapsimError("--out names one FMU; it cannot be used with --all")
+    for model in VARIANTS if args.all else [args.model]:
+        main_build(model, args.out, args.backend)
     return 0
 
 
@@ -50,6 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     build = commands.add_parser("build-fmu", help="compile the Modelica library to fmu/LapSim_PointMassCar.fmu")
     build.add_argument("--model", default="LapSim.Vehicles.PointMassCar", help="Modelica class to compile")
     build.add_argument("--out", default=None, help="FMU path (default fmu/<identifier>.fmu)")
+    build.add_argument("--all", action="store_true", help="build every vehicle variant (PointMassCar, ExtendedCar)")
     build.add_argument("--backend", default="auto", choices=["auto", "omc", "casadi"],
                        help="auto uses omc when it is on PATH, else pymoca + casadi")
     build.set_defaults(run=_cmd_build_fmu)

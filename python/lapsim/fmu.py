@@ -102,6 +102,8 @@ class CarFmu:
         if missing:
             raise FmuError(f"{self.path}: not a lapsim car FMU, missing variables {', '.join(missing)}")
         self.parameter_names = [v.name for v in self.description.modelVariables if v.causality == "parameter"]
+        self.input_names = [v.name for v in self.description.modelVariables if v.causality == "input"]
+        self.output_names = [v.name for v in self.description.modelVariables if v.causality == "output"]
         self._unzipped = extract(str(self.path), unzipdir=tempfile.mkdtemp(prefix="lapsim-fmu-"))
 
     def __del__(self):
@@ -136,9 +138,12 @@ class Session:
         self.fmu.instantiate()
         self.time = 0.0
         refs = car.references
-        self._input_refs = [refs[n] for n in INPUTS]
-        self._output_refs = [refs[n] for n in OUTPUTS]
-        self.inputs = np.array([0.0, 0.0, 1.0])
+        self.input_names = list(INPUTS) + [n for n in car.input_names if n not in INPUTS]
+        self.output_names = list(OUTPUTS) + [n for n in car.output_names if n not in OUTPUTS]
+        self._input_refs = [refs[n] for n in self.input_names]
+        self._output_refs = [refs[n] for n in self.output_names]
+        self.inputs = np.zeros(len(self.input_names))
+        self.inputs[2] = 1.0  # first gear
         if car.fmi3:
             self.fmu.enterInitializationMode(startTime=0.0)
         else:
@@ -185,10 +190,18 @@ class Session:
         self.fmu.enterContinuousTimeMode()
         self.solver.reset(self.time)
 
-    def set_inputs(self, throttle: float, brake_force: float, gear: float) -> None:
-        new = np.array([throttle, brake_force, gear], dtype=float)
+    def set_inputs(self, throttle: float, brake_force: float, gear: float, **extra: float) -> None:
+        """Apply the controller's inputs; ``extra`` sets the variant's further inputs by name
+        (curvature, road_grade, heading of the ExtendedCar). Unchanged inputs cost nothing."""
+        new = self.inputs.copy()
+        new[:3] = throttle, brake_force, gear
+        for name, value in extra.items():
+            try:
+                new[self.input_names.index(name)] = value
+            except ValueError:
+                raise FmuError(f"{self.car.path}: the FMU has no input {name!r}") from None
         if not np.all(np.isfinite(new)):
-            raise FmuError(f"non-finite FMU input {new.tolist()}")
+            raise FmuError(f"non-finite FMU input {dict(zip(self.input_names, new.tolist()))}")
         if np.array_equal(new, self.inputs):
             return
         self.inputs = new
@@ -212,7 +225,7 @@ class Session:
 
     def outputs(self) -> dict[str, float]:
         getter = self.fmu.getFloat64 if self.car.fmi3 else self.fmu.getReal
-        return dict(zip(OUTPUTS, getter(self._output_refs)))
+        return dict(zip(self.output_names, getter(self._output_refs)))
 
     def close(self) -> None:
         try:

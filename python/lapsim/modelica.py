@@ -129,16 +129,20 @@ def parse_library(library: Path):
 
 
 def _declared_causality(tree, model_name: str) -> dict[str, str]:
-    """input/output prefixes of the model's own declarations, by name."""
+    """input/output prefixes of the model's own and inherited declarations, by name."""
     node = tree
     for part in model_name.split("."):
         node = node.classes[part]
-    return {
+    causality = {}
+    for clause in node.extends:
+        causality.update(_declared_causality(tree, str(clause.component)))
+    causality.update({
         name: prefix
         for name, symbol in node.symbols.items()
         for prefix in ("input", "output")
         if prefix in symbol.prefixes
-    }
+    })
+    return causality
 
 
 @contextlib.contextmanager

@@ -6,6 +6,7 @@ model Engine "Full-load torque from a table of engine speed, scaled by throttle,
   parameter LapSim.Types.AngularVelocity speed_limit "Engine speed at which the fuel is cut";
   parameter LapSim.Types.AngularVelocity limiter_band = 5 "Speed band below speed_limit over which the limiter ramps the torque to zero";
   parameter LapSim.Types.Torque braking_torque = 0 "Drag torque at speed_limit with the throttle closed, proportional to engine speed";
+  parameter LapSim.Types.Ratio torque_factor = 1 "Factor on the full-load torque table (1: the table as given)";
   input LapSim.Types.Ratio throttle "Throttle position, 0 closed .. 1 wide open";
   LapSim.Interfaces.RotationalPort crankshaft "Engine output shaft";
   LapSim.Types.AngularVelocity engine_speed "Crankshaft speed";
@@ -18,6 +19,6 @@ equation
   throttle_clamped = max(0, min(1, throttle));
   full_load_torque = LapSim.Functions.interpolate(engine_speed, speed_table, torque_table);
   limiter = max(0, min(1, (speed_limit - engine_speed) / limiter_band));
-  torque = throttle_clamped * full_load_torque * limiter - (1 - throttle_clamped) * braking_torque * engine_speed / speed_limit;
+  torque = throttle_clamped * torque_factor * full_load_torque * limiter - (1 - throttle_clamped) * braking_torque * engine_speed / speed_limit;
   crankshaft.tau = -torque;
 end Engine;

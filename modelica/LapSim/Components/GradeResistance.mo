@@ -1,0 +1,9 @@
+within LapSim.Components;
+model GradeResistance "Weight component along the road, m g sin(theta), from the road grade angle"
+  extends LapSim.Interfaces.PartialTranslationalResistance;
+  parameter LapSim.Types.Mass m "Vehicle mass";
+  parameter LapSim.Types.Acceleration g "Gravitational acceleration";
+  input Real grade(unit = "rad") "Road grade angle theta, positive uphill";
+equation
+  f_resist = m * g * sin(grade);
+end GradeResistance;
