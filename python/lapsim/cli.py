@@ -46,6 +46,122 @@ def _cmd_wot(args) -> int:
     return 0
 
 
+def _cmd_compare(args) -> int:
+    import math
+    from pathlib import Path
+
+    from ._io import atomic_write_bytes, atomic_write_text
+    from .compare import compare_lap
+    from .logdata import read_log, select_lap, track_from_log
+    from .report import compare_report_html, data_credit, figure_png, speed_trace_figure
+    from .track import load_track
+    from .vehicle import load_vehicle
+
+    if not (math.isfinite(args.ds) and args.ds > 0):
+        raise LapsimError(f"--ds must be a positive number of metres (got {args.ds})")
+    lap_arg = args.lap.strip().lower()
+    if lap_arg == "fastest":
+        which = "fastest"
+    else:
+        try:
+            which = int(lap_arg)
+        except ValueError:
+            raise LapsimError(f"--lap must be 'fastest' or a lap number (got {args.lap!r})") from None
+    try:
+        sectors = [float(b) for b in args.sectors.split(",")] if "," in args.sectors else int(args.sectors)
+    except ValueError:
+        raise LapsimError(f"--sectors must be a count or comma-separated boundaries in m "
+                          f"(got {args.sectors!r})") from None
+    outputs = [Path(p).resolve() for p in (args.report, args.json, args.speed_plot) if p]
+    if len(set(outputs)) < len(outputs):
+        raise LapsimError("--report, --json and --speed-plot must be different files")
+
+    log = read_log(args.log)
+    lap = select_lap(log, which)
+    vehicle = load_vehicle(args.vehicle)
+    if args.track:
+        track = load_track(args.track).resampled(args.ds)
+        track_source = str(args.track)
+    else:
+        track = track_from_log(lap, ds=args.ds)
+        track_source = "from the log (GPS path of the lap)"
+    if args.method == "fmu":
+        try:
+            from .driver import drive_lap
+        except ImportError:
+            raise LapsimError("--method fmu needs lapsim.driver.drive_lap, which this installation does not "
+                              "have yet; use --method qss") from None
+        simulated = drive_lap(track, vehicle)
+    else:
+        from .qss import solve_qss
+
+        simulated = solve_qss(track, vehicle)
+    comparison = compare_lap(lap, simulated, sectors=sectors, ds=args.ds, track_length=track.length)
+    metrics = comparison.metrics
+
+    # everything is rendered before the first file is written: a failure writes nothing
+    meta = log.metadata
+    described = ", ".join(str(meta[k]) for k in ("venue", "session", "vehicle", "date") if meta.get(k))
+    source = f"{Path(args.log).name}" + (f" ({described})" if described else "") + f", lap {lap.number}"
+    parameters = {"log": str(args.log), "lap": f"{lap.number} ({args.lap})", "vehicle file": str(args.vehicle),
+                  "track source": track_source, "method": args.method, "grid step ds [m]": args.ds,
+                  "sectors": args.sectors}
+    report_text = compare_report_html(comparison, lap, track, vehicle, source=source,
+                                      credit=args.credit or data_credit(args.log), parameters=parameters,
+                                      notes=log.warnings)
+    json_text = json.dumps(metrics, indent=2) + "\n" if args.json else None
+    png = figure_png(speed_trace_figure(comparison)) if args.speed_plot else None
+
+    atomic_write_text(args.report, report_text)
+    if json_text is not None:
+        atomic_write_text(args.json, json_text)
+    if png is not None:
+        atomic_write_bytes(args.speed_plot, png)
+    for key in ("lap_time_measured_s", "lap_time_simulated_s", "lap_time_error_pct", "speed_rmse_kmh"):
+        print(f"{key}: {metrics[key]:.3f}")
+    return 0
+
+
+def _cmd_lap(args) -> int:
+    from ._io import atomic_write_text
+    from .track import load_track
+    from .vehicle import load_vehicle
+
+    track = load_track(args.track)
+    vehicle = load_vehicle(args.vehicle)
+    if args.method == "qss":
+        from .qss import solve_qss
+
+        result = solve_qss(track, vehicle)
+    else:
+        from .driver import drive_lap
+        from .fmu import CarFmu
+
+        result = drive_lap(track, vehicle, CarFmu(args.fmu) if args.fmu else None)
+    if args.out:
+        atomic_write_text(args.out, result.table.to_csv(index=False))
+    if args.plot:
+        from .plotting import lap_figure, save_png
+
+        save_png(lap_figure([result], f"{vehicle.name} on {track.name or args.track}"), args.plot)
+    table = result.table
+    summary = {
+        "lap_time_s": result.lap_time,
+        "method": result.method,
+        "track_length_m": track.length,
+        "top_speed_kmh": float(table["v"].max() * 3.6),
+        "min_speed_kmh": float(table["v"].min() * 3.6),
+    }
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"lap_time_s: {result.lap_time:.3f}")
+        print(f"method: {result.method}")
+        print(f"top_speed_kmh: {summary['top_speed_kmh']:.1f}")
+        print(f"min_speed_kmh: {summary['min_speed_kmh']:.1f}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lapsim", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
@@ -64,6 +180,32 @@ def build_parser() -> argparse.ArgumentParser:
     wot.add_argument("--duration", type=float, default=90.0, help="simulated time, s")
     wot.add_argument("--json", action="store_true", help="print a JSON object")
     wot.set_defaults(run=_cmd_wot)
+
+    compare = commands.add_parser("compare", help="simulate a logged lap and compare: metrics, HTML report")
+    compare.add_argument("--log", required=True, help="logger export (AiM / MoTeC / plain CSV)")
+    compare.add_argument("--vehicle", required=True, help="vehicle TOML")
+    where = compare.add_mutually_exclusive_group()
+    where.add_argument("--track", default=None, help="circuit CSV (default: the circuit from the log)")
+    where.add_argument("--track-from-log", action="store_true", help="build the circuit from the log's GPS (default)")
+    compare.add_argument("--lap", default="fastest", help="'fastest' or a lap number (default fastest)")
+    compare.add_argument("--method", default="qss", choices=["qss", "fmu"], help="simulation method")
+    compare.add_argument("--ds", type=float, default=1.0, help="grid step, m")
+    compare.add_argument("--sectors", default="3", help="number of sectors, or boundaries in m: 1500,3000")
+    compare.add_argument("--report", required=True, help="HTML report to write (figures embedded)")
+    compare.add_argument("--json", default=None, help="write the metrics as JSON here")
+    compare.add_argument("--speed-plot", default=None, help="write the speed-trace figure as PNG here")
+    compare.add_argument("--credit", default=None, help="data credit line (default: from SOURCE.md beside the log)")
+    compare.set_defaults(run=_cmd_compare)
+
+    lap = commands.add_parser("lap", help="simulate one lap: quasi-steady solver or the driver lapping the FMU")
+    lap.add_argument("--track", required=True, help="segments CSV (type,length_m,radius_m) or XY CSV (x_m,y_m)")
+    lap.add_argument("--vehicle", required=True, help="vehicle TOML")
+    lap.add_argument("--method", default="qss", choices=["qss", "fmu"], help="qss (milliseconds) or fmu (driver in closed loop)")
+    lap.add_argument("--fmu", default=None, help="FMU path for --method fmu (default: the bundled build)")
+    lap.add_argument("--out", default=None, help="write the lap table as CSV")
+    lap.add_argument("--plot", default=None, help="write the speed trace and G-G diagram as PNG")
+    lap.add_argument("--json", action="store_true", help="print a JSON object")
+    lap.set_defaults(run=_cmd_lap)
 
     return parser
 

@@ -13,10 +13,15 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from .build import EXTENDED_MODEL, default_fmu_path
+from .errors import FmuError, LapsimError
 from .fmu import CarFmu, fmu_parameters
 
 CONTROL_STEP = 0.01  # s; the control loop runs at 100 Hz
 DOWNSHIFT_MARGIN = 0.97  # downshift only when the lower gear lands this far below the shift speed
+TRACKING_GAIN = 4.0  # 1/s, speed-error feedback on top of the braking-curve feedforward
+CURVE_BAND = 0.3  # m/s; below the braking curve by more than this, the driver is at full throttle
+PREVIEW_TIME = 0.05  # s; the driver reads the braking curve this far ahead of the car
 
 
 def engine_speed_in_gear(vehicle, speed: float) -> np.ndarray:
@@ -81,3 +86,185 @@ def accelerate(car: CarFmu, vehicle, duration: float = 90.0, v0: float = 0.0) ->
             if k < steps:
                 session.advance((k + 1) * CONTROL_STEP)
     return DriveResult(pd.DataFrame(rows, columns=_COLUMNS))
+
+
+# --------------------------------------------------------------------------- lap driver
+
+# Vehicle effects that the ExtendedCar FMU carries as parameters: effect.param -> (FMU name, scale).
+_FMU_EFFECT_PARAMETERS = {
+    "downforce.cl_a_m2": ("lift_coefficient_area", 1.0),
+    "rotating_inertia.engine_inertia_kg_m2": ("engine_inertia", 1.0),
+    "rotating_inertia.wheel_inertia_kg_m2": ("wheel_inertia", 1.0),
+    "wind.speed_m_s": ("wind_speed", 1.0),
+    "wind.direction_deg": ("wind_direction", np.pi / 180.0),
+    "power_loss.torque_scale": ("torque_scale", 1.0),
+}
+
+
+def extended_parameters(vehicle) -> dict[str, float]:
+    """FMU start values for the ExtendedCar: the base set plus the vehicle's effects."""
+    values = fmu_parameters(vehicle)
+    for effect, params in vehicle.effects.items():
+        for name, value in params.items():
+            key = f"{effect}.{name}"
+            if key in _FMU_EFFECT_PARAMETERS:
+                fmu_name, scale = _FMU_EFFECT_PARAMETERS[key]
+                values[fmu_name] = float(value) * scale
+            elif key == "cornering_drag.cornering_stiffness_n_per_rad":
+                values["cornering_compliance"] = 1.0 / float(value)
+    return values
+
+
+def _effect(vehicle, effect: str, name: str, default: float) -> float:
+    return float(vehicle.effects.get(effect, {}).get(name, default))
+
+
+# Effects that only limit acceleration; the braking curve ignores them.
+_FORWARD_ONLY_EFFECTS = ("power_loss", "shift_time", "traction_limit", "rotating_inertia")
+
+
+def braking_curve(track, vehicle) -> np.ndarray:
+    """The fastest speed profile the tyres allow: corner limits and friction-circle braking.
+
+    It is the quasi-steady lap of the same car with an engine that never limits, so the
+    forward pass is grip-limited only; a real car at full throttle stays under it until it
+    must brake, which is when the driver starts to follow it.
+    """
+    from .qss import solve_qss
+
+    effects = {k: v for k, v in vehicle.effects.items() if k not in _FORWARD_ONLY_EFFECTS}
+    unlimited = vehicle.with_params(
+        engine_torque_table=tuple(1e3 * t for t in vehicle.engine_torque_table), effects=effects
+    )
+    return solve_qss(track, unlimited).table["v"].to_numpy()
+
+
+class _Plan:
+    """What the driver knows before the lap: the track ahead and its braking curve."""
+
+    def __init__(self, track, vehicle):
+        self.track = track
+        self.length = track.length
+        self.s = np.append(track.s, self.length) if track.closed else track.s
+        self.curvature = self._extend(track.curvature)
+        self.braking = self._extend(braking_curve(track, vehicle))
+        self.braking_slope = np.gradient(self.braking, self.s)
+        self.grade_on = "grade" in vehicle.effects
+        scale = _effect(vehicle, "grade", "elevation_scale", 1.0)
+        self.grade = self._extend(np.arctan(scale * track.grade())) if self.grade_on else None
+        self.heading = self._extend(np.unwrap(track.heading())) if "wind" in vehicle.effects else None
+
+    def _extend(self, values):
+        values = np.asarray(values, dtype=float)
+        return np.append(values, values[0]) if self.track.closed else values
+
+    def at(self, s: float, values) -> float:
+        position = s % self.length if self.track.closed else min(s, self.length)
+        return float(np.interp(position, self.s, values))
+
+
+def wot_traction(vehicle, speed: float, gear: int) -> float:
+    """Thrust at full throttle in ``gear`` (paper Eq. 3), with the FMU's engine model."""
+    ratio = vehicle.gear_ratios[gear - 1] * vehicle.final_drive_ratio
+    engine = speed * ratio / vehicle.wheel_radius
+    limiter = np.clip((vehicle.rev_limit - engine) / 5.0, 0.0, 1.0)  # the Engine model's band
+    torque = float(vehicle.engine_torque(engine)) * _effect(vehicle, "power_loss", "torque_scale", 1.0)
+    return torque * limiter * ratio * vehicle.driveline_efficiency / vehicle.wheel_radius
+
+
+def _tyre_force_available(vehicle, speed: float, curvature: float, grade: float) -> float:
+    """Longitudinal tyre force left on the friction circle (paper Eqs. 4-7, with downforce)."""
+    downforce = 0.5 * vehicle.air_density * _effect(vehicle, "downforce", "cl_a_m2", 0.0) * speed ** 2
+    grip = vehicle.friction_coefficient * (vehicle.mass * vehicle.gravity * np.cos(grade) + downforce)
+    lateral = vehicle.mass * speed ** 2 * abs(curvature)
+    return float(np.sqrt(max(grip ** 2 - lateral ** 2, 0.0)))
+
+
+def _traction_limit(vehicle, accel: float, grade: float, speed: float) -> float:
+    """Driven-axle grip with longitudinal load transfer (textbook Eqs. 4.7-4.8), or inf."""
+    if "traction_limit" not in vehicle.effects or vehicle.drive == "AWD" or vehicle.chassis is None:
+        return np.inf
+    h = _effect(vehicle, "traction_limit", "cg_height_m", vehicle.chassis.cg_height)
+    chassis = vehicle.chassis
+    downforce = 0.5 * vehicle.air_density * _effect(vehicle, "downforce", "cl_a_m2", 0.0) * speed ** 2
+    static = vehicle.mass * vehicle.gravity * np.cos(grade) + downforce
+    transfer = vehicle.mass * h * (accel + vehicle.gravity * np.sin(grade)) / chassis.wheelbase
+    if vehicle.drive == "FWD":
+        load = static * chassis.front_weight_fraction - transfer
+    else:
+        load = static * (1.0 - chassis.front_weight_fraction) + transfer
+    return vehicle.friction_coefficient * max(load, 0.0)
+
+
+def drive_lap(track, vehicle, fmu: CarFmu | None = None, *, v0: float | None = None,
+              max_time_factor: float = 3.0) -> "LapResult":
+    """One flying lap of ``track`` by the driver in closed loop with the car FMU.
+
+    The start speed is the quasi-steady lap's speed at s = 0, so a closed lap starts as it
+    ends. The ExtendedCar FMU is used when the vehicle has effects, else the base car.
+    """
+    from .qss import LapResult, solve_qss
+
+    plan = _Plan(track, vehicle)
+    extended = bool(vehicle.effects)
+    if fmu is None:
+        fmu = CarFmu(default_fmu_path(EXTENDED_MODEL) if extended else None)
+    parameters = extended_parameters(vehicle) if extended else fmu_parameters(vehicle)
+    if v0 is None:
+        v0 = float(solve_qss(track, vehicle).table["v"].iloc[0]) if track.closed else 0.0
+    shift_time = _effect(vehicle, "shift_time", "shift_time_s", 0.0)
+    horizon = max_time_factor * track.length / max(np.sqrt(vehicle.friction_coefficient * vehicle.gravity * 30.0), 1.0)
+    rows = []
+    gear = select_gear(vehicle, v0, 1)
+    while gear > 1 and engine_speed_in_gear(vehicle, v0)[gear - 1] < 0.6 * vehicle.shift_speed:
+        gear -= 1
+    shifting_until, accel = -1.0, 0.0
+    with fmu.session(parameters, v0=v0) as session:
+        k = 0
+        while True:
+            out = session.outputs()
+            v, s, time = out["v"], out["s"], session.time
+            if s >= plan.length:
+                break
+            if time > horizon or (v < 0.1 and time > 1.0):
+                raise LapsimError(f"the driver did not finish the lap: stopped at s = {s:.0f} m, t = {time:.0f} s")
+            curvature = plan.at(s, plan.curvature)
+            grade = plan.at(s, plan.grade) if plan.grade is not None else 0.0
+            extra = {}
+            if extended:
+                extra = {"curvature": curvature, "road_grade": grade,
+                         "heading": plan.at(s, plan.heading) if plan.heading is not None else 0.0}
+
+            new_gear = select_gear(vehicle, v, gear)
+            if new_gear > gear and shift_time > 0.0:
+                shifting_until = time + shift_time
+            gear = new_gear
+
+            ahead = s + v * PREVIEW_TIME
+            v_curve = plan.at(ahead, plan.braking)
+            available = _tyre_force_available(vehicle, v, curvature, grade)
+            resistances = out["drag_force"] + out["rolling_force"] + out.get("grade_force", 0.0) + out.get("cornering_force", 0.0)
+            if v > v_curve - CURVE_BAND:
+                wanted = vehicle.mass * (v * plan.at(ahead, plan.braking_slope) + TRACKING_GAIN * (v_curve - v)) + resistances
+            else:
+                wanted = np.inf
+            if wanted >= 0.0:
+                push = min(wanted, available, _traction_limit(vehicle, accel, grade, v))
+                full = wot_traction(vehicle, v, gear)
+                throttle = float(np.clip(push / full, 0.0, 1.0)) if full > 0 else 1.0
+                brake = 0.0
+            else:
+                throttle = 0.0
+                brake = float(min(-wanted, available, vehicle.max_brake_force))
+            engaged = 0 if time < shifting_until else gear
+            session.set_inputs(throttle, brake, engaged, **extra)
+            accel = out["a_x"]
+            rows.append((time, s, v, out["a_x"], v * v * curvature, engaged, out["engine_speed"], throttle, brake,
+                         out["engine_torque"], out["traction_force"], out["drag_force"], out["rolling_force"]))
+            k += 1
+            session.advance(k * CONTROL_STEP)
+        last = rows[-1]
+        # The lap ends where s crosses the lap length, between the last control step and now.
+        lap_time = float(np.interp(plan.length, [last[1], s], [last[0], time]))
+    table = pd.DataFrame(rows, columns=_COLUMNS)
+    return LapResult(lap_time=lap_time, table=table, method="fmu")
