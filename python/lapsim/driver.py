@@ -136,7 +136,9 @@ def braking_curve(track, vehicle) -> np.ndarray:
     unlimited = vehicle.with_params(
         engine_torque_table=tuple(1e3 * t for t in vehicle.engine_torque_table), effects=effects
     )
-    return solve_qss(track, unlimited).table["v"].to_numpy()
+    # An open track's start is no speed limit for the tyres (the car's own start speed is).
+    v_start = None if track.closed else 1e3
+    return solve_qss(track, unlimited, v_start=v_start).table["v"].to_numpy()
 
 
 class _Plan:

@@ -1,0 +1,78 @@
+"""The driver lapping the FMU against the quasi-steady solver."""
+
+import numpy as np
+import pytest
+
+from lapsim.driver import braking_curve, drive_lap, select_gear
+from lapsim.errors import LapsimError
+from lapsim.qss import solve_qss
+from lapsim.track import EXAMPLE_TRACK, Track, load_track
+from lapsim.vehicle import EXAMPLE_VEHICLE, load_vehicle
+
+COLUMNS = ["t", "s", "v", "a_x", "a_y", "gear", "engine_speed", "throttle", "brake_force"]
+
+
+@pytest.fixture(scope="module")
+def track():
+    return load_track(EXAMPLE_TRACK)
+
+
+@pytest.fixture(scope="module")
+def car():
+    return load_vehicle(EXAMPLE_VEHICLE)
+
+
+@pytest.fixture(scope="module")
+def fmu_lap(track, car):
+    return drive_lap(track, car)
+
+
+def test_fmu_lap_agrees_with_qss_within_half_a_percent(track, car, fmu_lap):
+    qss = solve_qss(track, car)
+    assert fmu_lap.method == "fmu"
+    assert abs(fmu_lap.lap_time - qss.lap_time) / qss.lap_time <= 0.005
+
+
+def test_fmu_lap_table_and_limits(track, car, fmu_lap):
+    table = fmu_lap.table
+    assert list(table.columns[: len(COLUMNS)]) == COLUMNS
+    assert table["s"].is_monotonic_increasing and table["t"].is_monotonic_increasing
+    curve = np.interp(table["s"] % track.length, np.append(track.s, track.length),
+                      np.append(braking_curve(track, car), braking_curve(track, car)[0]))
+    assert np.all(table["v"] <= curve + 0.5)  # never faster than the tyres allow
+    assert table["throttle"].between(0, 1).all() and (table["brake_force"] <= car.max_brake_force).all()
+    grip = car.friction_coefficient * car.gravity
+    assert np.all(np.abs(table["a_y"]) <= grip * 1.01)
+    assert table["gear"].max() == len(car.gear_ratios) or table["gear"].max() >= 4
+
+
+def test_straight_line_wot_run_qss_against_fmu(car):
+    s = np.arange(0.0, 1200.0, 1.0)
+    straight = Track("straight", s, np.zeros_like(s), closed=False)
+    qss = solve_qss(straight, car, v_start=0.0)
+    fmu = drive_lap(straight, car, v0=0.0)
+    assert abs(fmu.lap_time - qss.lap_time) / qss.lap_time <= 0.005
+    v_qss_end = qss.table["v"].iloc[-1]
+    v_fmu_end = np.interp(straight.length, fmu.table["s"], fmu.table["v"])
+    assert abs(v_fmu_end - v_qss_end) / v_qss_end <= 0.01
+
+
+def test_downforce_enters_both_solvers_alike(track, car):
+    winged = car.with_params(effects={"downforce": {"cl_a_m2": 1.5}})
+    qss, fmu = solve_qss(track, winged), drive_lap(track, winged)
+    assert qss.lap_time < solve_qss(track, car).lap_time
+    assert abs(fmu.lap_time - qss.lap_time) / qss.lap_time <= 0.005
+
+
+def test_gear_selection_shifts_up_at_the_shift_speed_and_down_when_slow(car):
+    overall = car.gear_ratios[0] * car.final_drive_ratio / car.wheel_radius
+    at_shift = car.shift_speed / overall
+    assert select_gear(car, 0.99 * at_shift, 1) == 1
+    assert select_gear(car, 1.01 * at_shift, 1) == 2
+    assert select_gear(car, 5.0, 5) == 1
+
+
+def test_a_car_that_cannot_finish_is_reported(track, car):
+    hopeless = car.with_params(engine_torque_table=tuple(0.0 for _ in car.engine_torque_table))
+    with pytest.raises(LapsimError, match="did not finish"):
+        drive_lap(track, hopeless, v0=5.0, max_time_factor=0.5)
