@@ -68,7 +68,8 @@ def _cmd_compare(args) -> int:
         except ValueError:
             raise LapsimError(f"--lap must be 'fastest' or a lap number (got {args.lap!r})") from None
     try:
-        sectors = [float(b) for b in args.sectors.split(",")] if "," in args.sectors else int(args.sectors)
+        sectors = ([float(b) for b in args.sectors.split(",") if b.strip()] if "," in args.sectors
+                   else int(args.sectors))
     except ValueError:
         raise LapsimError(f"--sectors must be a count or comma-separated boundaries in m "
                           f"(got {args.sectors!r})") from None
@@ -112,11 +113,19 @@ def _cmd_compare(args) -> int:
     json_text = json.dumps(metrics, indent=2) + "\n" if args.json else None
     png = figure_png(speed_trace_figure(comparison)) if args.speed_plot else None
 
-    atomic_write_text(args.report, report_text)
-    if json_text is not None:
-        atomic_write_text(args.json, json_text)
-    if png is not None:
-        atomic_write_bytes(args.speed_plot, png)
+    written = []
+    try:
+        for path, content in ((args.report, report_text), (args.json, json_text), (args.speed_plot, png)):
+            if content is not None:
+                if isinstance(content, str):
+                    atomic_write_text(path, content)
+                else:
+                    atomic_write_bytes(path, content)
+                written.append(Path(path))
+    except OSError as error:
+        for done in written:  # all or nothing
+            done.unlink(missing_ok=True)
+        raise LapsimError(f"cannot write {path}: {error.strerror or error}") from None
     for key in ("lap_time_measured_s", "lap_time_simulated_s", "lap_time_error_pct", "speed_rmse_kmh"):
         print(f"{key}: {metrics[key]:.3f}")
     return 0
@@ -190,7 +199,8 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("--lap", default="fastest", help="'fastest' or a lap number (default fastest)")
     compare.add_argument("--method", default="qss", choices=["qss", "fmu"], help="simulation method")
     compare.add_argument("--ds", type=float, default=1.0, help="grid step, m")
-    compare.add_argument("--sectors", default="3", help="number of sectors, or boundaries in m: 1500,3000")
+    compare.add_argument("--sectors", default="3",
+                         help="number of sectors, or boundaries in m separated by commas: 1500,3000 (one: 1500,)")
     compare.add_argument("--report", required=True, help="HTML report to write (figures embedded)")
     compare.add_argument("--json", default=None, help="write the metrics as JSON here")
     compare.add_argument("--speed-plot", default=None, help="write the speed-trace figure as PNG here")
