@@ -171,6 +171,39 @@ def _cmd_lap(args) -> int:
     return 0
 
 
+def _parse_effects(items) -> dict:
+    """--effect downforce.cl_a_m2=0.9 (repeatable) -> {"downforce": {"cl_a_m2": 0.9}}."""
+    effects: dict = {}
+    for item in items or []:
+        key, _, value = item.partition("=")
+        effect, _, name = key.partition(".")
+        try:
+            number = float(value)
+        except ValueError:
+            raise LapsimError(f"--effect {item!r}: expected effect.parameter=number") from None
+        if not effect or not name:
+            raise LapsimError(f"--effect {item!r}: expected effect.parameter=number")
+        effects.setdefault(effect, {})[name] = number
+    return effects
+
+
+def _cmd_synth(args) -> int:
+    from .synth import SensorModel, NOISELESS, synthesize, write_synthetic_log
+    from .track import load_track
+    from .vehicle import load_vehicle
+
+    track = load_track(args.track)
+    vehicle = load_vehicle(args.vehicle)
+    effects = _parse_effects(args.effect)
+    if effects:
+        vehicle = vehicle.with_params(effects={**vehicle.effects, **effects})
+    session = synthesize(track, vehicle, laps=args.laps, seed=args.seed,
+                         sensors=NOISELESS if args.noiseless else SensorModel())
+    write_synthetic_log(args.out, session, args.format)
+    print(f"wrote {args.out}: {args.laps} laps, lap times " + ", ".join(f"{t:.3f}" for t in session.lap_times) + " s")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lapsim", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
@@ -216,6 +249,17 @@ def build_parser() -> argparse.ArgumentParser:
     lap.add_argument("--plot", default=None, help="write the speed trace and G-G diagram as PNG")
     lap.add_argument("--json", action="store_true", help="print a JSON object")
     lap.set_defaults(run=_cmd_lap)
+
+    synth = commands.add_parser("synth", help="write a measured-like log from the model and the driver")
+    synth.add_argument("--track", required=True, help="circuit file")
+    synth.add_argument("--vehicle", required=True, help="vehicle TOML (its [effects] are in the data)")
+    synth.add_argument("--effect", action="append", help="hide an effect: effect.parameter=value (repeatable)")
+    synth.add_argument("--laps", type=int, default=3, help="flying laps in the session")
+    synth.add_argument("--seed", type=int, default=0, help="seed of the noise, dropouts and driver variability")
+    synth.add_argument("--format", default="aim", choices=["aim", "motec"], help="logger export format")
+    synth.add_argument("--noiseless", action="store_true", help="no sensor noise, no dropouts, an ideal driver")
+    synth.add_argument("--out", required=True, help="CSV to write")
+    synth.set_defaults(run=_cmd_synth)
 
     return parser
 

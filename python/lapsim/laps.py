@@ -421,13 +421,16 @@ def _smooth_circular(values: np.ndarray, window: int) -> np.ndarray:
 
 
 def track_from_log(lap: Lap, ds: float = 1.0, *, name: str | None = None,
-                   smoothing_m: float = 15.0) -> "Track":
+                   smoothing_m: float = 15.0, gps_smoothing_m: float | None = None) -> "Track":
     """A Track of the lap's path.
 
     With GPS (every sample of the lap has a fix): ``lapsim.track.track_from_latlon`` of the lap's
     latitude/longitude (and altitude when logged).  Without GPS: curvature = lat_acc / speed^2
     (zero below 5 m/s, moving average over ``smoothing_m``) on a uniform grid of the lap
     length, elevation from altitude if logged, via ``lapsim.track.Track``.
+    ``gps_smoothing_m`` is the spline's RMS distance from the GPS points (None: the track
+    module's default); set it near the receiver's noise level, since a line that follows the
+    noise has curvature spikes that slow every corner of the simulation.
     """
     src = _name(lap.source)
     ds = _check_ds(ds, src)
@@ -443,7 +446,7 @@ def track_from_log(lap: Lap, ds: float = 1.0, *, name: str | None = None,
         if "altitude" in data and np.isfinite(data["altitude"].to_numpy(float)).all():
             altitude = data["altitude"].to_numpy(float)
         return track_from_latlon(data["latitude"].to_numpy(float), data["longitude"].to_numpy(float),
-                                 altitude, ds=ds, name=track_name)
+                                 altitude, ds=ds, smoothing=gps_smoothing_m, name=track_name)
     missing = [c for c in ("speed", "lat_acc") if c not in data]
     if missing:
         present = ", ".join(c for c in data.columns)

@@ -320,6 +320,27 @@ def local_tangent_plane(lat_deg, lon_deg, lat0=None, lon0=None):
     return east, north
 
 
+
+def latlon_from_tangent_plane(east_m, north_m, lat0: float, lon0: float):
+    """Inverse of :func:`local_tangent_plane` about (lat0, lon0), to well under a millimetre.
+
+    Starts from the local meridian and prime-vertical radii and corrects with the exact
+    forward projection; two corrections suffice for a circuit-sized area.
+    """
+    east = np.asarray(east_m, dtype=float).reshape(-1)
+    north = np.asarray(north_m, dtype=float).reshape(-1)
+    e2 = WGS84_F * (2.0 - WGS84_F)
+    phi0 = math.radians(lat0)
+    meridian = WGS84_A * (1.0 - e2) / (1.0 - e2 * math.sin(phi0) ** 2) ** 1.5
+    prime_vertical = WGS84_A / math.sqrt(1.0 - e2 * math.sin(phi0) ** 2)
+    lat = lat0 + np.degrees(north / meridian)
+    lon = lon0 + np.degrees(east / (prime_vertical * math.cos(phi0)))
+    for _ in range(3):
+        e, n = local_tangent_plane(lat, lon, lat0, lon0)
+        lat = lat + np.degrees((north - n) / meridian)
+        lon = lon + np.degrees((east - e) / (prime_vertical * math.cos(phi0)))
+    return lat, lon
+
 def _fit_line(x, y, *, ds, smoothing, closed, gap_tolerance_m, name) -> dict:
     """Spline fit and arc-length resampling shared by the XY and GPS routes."""
     x = np.asarray(x, dtype=float).reshape(-1)
