@@ -174,6 +174,16 @@ def wot_traction(vehicle, speed: float, gear: int) -> float:
     return torque * limiter * ratio * vehicle.driveline_efficiency / vehicle.wheel_radius
 
 
+def rotating_mass(vehicle, gear: int) -> float:
+    """Translational equivalent of the rotating inertias in ``gear`` (textbook Eq. 4.17)."""
+    if "rotating_inertia" not in vehicle.effects or gear < 1:
+        return 0.0
+    ratio = vehicle.gear_ratios[gear - 1] * vehicle.final_drive_ratio
+    engine = _effect(vehicle, "rotating_inertia", "engine_inertia_kg_m2", 0.0)
+    wheels = _effect(vehicle, "rotating_inertia", "wheel_inertia_kg_m2", 0.0)
+    return (wheels + engine * ratio ** 2) / vehicle.wheel_radius ** 2
+
+
 def _tyre_force_available(vehicle, speed: float, curvature: float, grade: float) -> float:
     """Longitudinal tyre force left on the friction circle (paper Eqs. 4-7, with downforce)."""
     downforce = 0.5 * vehicle.air_density * _effect(vehicle, "downforce", "cl_a_m2", 0.0) * speed ** 2
@@ -247,17 +257,21 @@ def drive_lap(track, vehicle, fmu: CarFmu | None = None, *, v0: float | None = N
             available = _tyre_force_available(vehicle, v, curvature, grade)
             resistances = out["drag_force"] + out["rolling_force"] + out.get("grade_force", 0.0) + out.get("cornering_force", 0.0)
             if v > v_curve - CURVE_BAND:
-                wanted = vehicle.mass * (v * plan.at(ahead, plan.braking_slope) + TRACKING_GAIN * (v_curve - v)) + resistances
+                accel_wanted = v * plan.at(ahead, plan.braking_slope) + TRACKING_GAIN * (v_curve - v)
+                wanted = vehicle.mass * accel_wanted + resistances  # from the tyres, for the chassis
             else:
-                wanted = np.inf
+                accel_wanted, wanted = 0.0, np.inf
+            # The rotating parts' share of an acceleration comes from the engine or the brakes,
+            # not through the tyre contact (textbook Eq. 4.17).
+            rotating = rotating_mass(vehicle, gear) * accel_wanted
             if wanted >= 0.0:
-                push = min(wanted, available, _traction_limit(vehicle, accel, grade, v))
+                push = min(wanted, available, _traction_limit(vehicle, accel, grade, v)) + max(rotating, 0.0)
                 full = wot_traction(vehicle, v, gear)
                 throttle = float(np.clip(push / full, 0.0, 1.0)) if full > 0 else 1.0
                 brake = 0.0
             else:
                 throttle = 0.0
-                brake = float(min(-wanted, available, vehicle.max_brake_force))
+                brake = float(min(min(-wanted, available) - min(rotating, 0.0), vehicle.max_brake_force))
             engaged = 0 if time < shifting_until else gear
             session.set_inputs(throttle, brake, engaged, **extra)
             accel = out["a_x"]
