@@ -150,9 +150,10 @@ def _cmd_lap(args) -> int:
     if args.out:
         atomic_write_text(args.out, result.table.to_csv(index=False))
     if args.plot:
-        from .plotting import lap_figure, save_png
+        from .plotting import lap_figure
+        from .report import save_figure
 
-        save_png(lap_figure([result], f"{vehicle.name} on {track.name or args.track}"), args.plot)
+        save_figure(lap_figure([result], f"{vehicle.name} on {track.name or args.track}"), args.plot)
     table = result.table
     summary = {
         "lap_time_s": result.lap_time,
