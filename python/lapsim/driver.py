@@ -19,9 +19,6 @@ from .fmu import CarFmu, fmu_parameters
 
 CONTROL_STEP = 0.01  # s; the control loop runs at 100 Hz
 DOWNSHIFT_MARGIN = 0.97  # downshift only when the lower gear lands this far below the shift speed
-TRACKING_GAIN = 4.0  # 1/s, speed-error feedback on top of the braking-curve feedforward
-CURVE_BAND = 0.3  # m/s; below the braking curve by more than this, the driver is at full throttle
-PREVIEW_TIME = 0.05  # s; the driver reads the braking curve this far ahead of the car
 
 
 def engine_speed_in_gear(vehicle, speed: float) -> np.ndarray:
@@ -150,7 +147,6 @@ class _Plan:
         self.s = np.append(track.s, self.length) if track.closed else track.s
         self.curvature = self._extend(track.curvature)
         self.braking = self._extend(braking_curve(track, vehicle))
-        self.braking_slope = np.gradient(self.braking, self.s)
         self.grade_on = "grade" in vehicle.effects
         scale = _effect(vehicle, "grade", "elevation_scale", 1.0)
         self.grade = self._extend(np.arctan(scale * track.grade())) if self.grade_on else None
@@ -252,15 +248,18 @@ def drive_lap(track, vehicle, fmu: CarFmu | None = None, *, v0: float | None = N
                 shifting_until = time + shift_time
             gear = new_gear
 
-            ahead = s + v * PREVIEW_TIME
-            v_curve = plan.at(ahead, plan.braking)
+            # Aim to be on the braking curve at the next control step: far below it this asks
+            # for more than the engine has, which is full throttle.
+            v_target = plan.at(s + v * CONTROL_STEP, plan.braking)
+            accel_wanted = (v_target - v) / CONTROL_STEP
             available = _tyre_force_available(vehicle, v, curvature, grade)
+            if v > v_target:
+                # Over the curve the friction circle has no braking left (the lateral force
+                # grows with the excess speed); the driver trades cornering force to get back
+                # on it, as a real one does, rather than run ever faster into the corner.
+                available = _tyre_force_available(vehicle, v, 0.0, grade)
             resistances = out["drag_force"] + out["rolling_force"] + out.get("grade_force", 0.0) + out.get("cornering_force", 0.0)
-            if v > v_curve - CURVE_BAND:
-                accel_wanted = v * plan.at(ahead, plan.braking_slope) + TRACKING_GAIN * (v_curve - v)
-                wanted = vehicle.mass * accel_wanted + resistances  # from the tyres, for the chassis
-            else:
-                accel_wanted, wanted = 0.0, np.inf
+            wanted = vehicle.mass * accel_wanted + resistances  # from the tyres, for the chassis
             # The rotating parts' share of an acceleration comes from the engine or the brakes,
             # not through the tyre contact (textbook Eq. 4.17).
             rotating = rotating_mass(vehicle, gear) * accel_wanted
