@@ -369,6 +369,10 @@ def test_batch_equals_loop_of_single_runs(example):
         "drag_coefficient": rng.uniform(0.3, 0.5, n),
         "driveline_efficiency": rng.uniform(0.7, 0.95, n),
         "mass": rng.uniform(1050, 1250, n),
+        "wheel_radius": rng.uniform(0.29, 0.31, n),
+        "final_drive_ratio": rng.uniform(3.9, 4.5, n),
+        "max_brake_force": rng.uniform(9000, 16000, n),
+        "rolling_resistance_u1": rng.uniform(0, 2e-5, n),
         "rolling_resistance_u0": 0.015,     # a scalar is broadcast
     }
     batch = qss_batch(track, car, params, return_speed=True)
@@ -411,11 +415,25 @@ def test_batch_equals_loop_with_every_effect_on():
     batch = qss_batch(track, car, params)
     singles = [qss_batch(track, car, {k: v[i] for k, v in params.items()}).lap_time[0] for i in range(n)]
     np.testing.assert_allclose(batch.lap_time, singles, rtol=1e-10)
-    # every effect costs time on this loop
-    assert np.all(batch.lap_time > solve_qss(track, make_car()).lap_time - 5.0)
-    for key, off in [("downforce", None), ("wind", None), ("cornering_drag", None)]:
+    # each effect matters on this loop, in the expected direction (the traction limit does not:
+    # this car never needs first gear here; it has its own test)
+    full = solve_qss(track, car).lap_time
+    for key, faster_without in [("downforce", False), ("cornering_drag", True), ("rotating_inertia", True),
+                                ("shift_time", True), ("power_loss", True), ("wind", True),
+                                ("grade", True)]:
         effects = {k: v for k, v in car.effects.items() if k != key}
-        assert solve_qss(track, car.with_params(effects=effects)).lap_time != solve_qss(track, car).lap_time
+        without = solve_qss(track, car.with_params(effects=effects)).lap_time
+        assert (without < full) == faster_without, key
+
+
+def test_a_few_rev_limits_in_one_batch(example):
+    track, car = example
+    revs = np.repeat(np.array([6600, 6900, 7200, 7500]) * RPM, 8)     # one force table each
+    batch = qss_batch(track, car, {"rev_limit": revs, "shift_speed": revs, "final_drive_ratio": 4.0})
+    singles = [qss_batch(track, car, {"rev_limit": r, "shift_speed": r, "final_drive_ratio": 4.0}).lap_time[0]
+               for r in revs]
+    np.testing.assert_allclose(batch.lap_time, singles, rtol=1e-12)
+    assert len(set(np.round(batch.lap_time, 9))) == 4
 
 
 def test_many_rev_limits_in_one_batch(example):

@@ -2,74 +2,79 @@
 
 The car is a point mass driven at the boundary of its G-G diagram (paper section 2.2):
 
-* grip: ``F_max = mu * F_z`` with ``F_z = m g cos(theta) + 1/2 rho ClA v^2`` (Eqs. 1, 4);
+* grip ``F_max = mu F_z``, ``F_z = m g cos(theta) + 1/2 rho ClA v^2`` (Eqs. 1, 4);
 * lateral force ``F_y = m v^2 |kappa|`` (Eq. 5) and the friction circle
   ``F_y^2 + F_x^2 <= F_max^2`` (Eqs. 6-7);
-* thrust ``F_e = eta T(w_e) i_g i_f / R`` at full load (Eq. 3), the best gear at every speed;
-* resistances: drag ``1/2 rho Cd A v_rel |v_rel|`` (Eq. 9), rolling ``(u0 + u1 v^2) F_z``
-  (Eqs. 10-11), grade ``m g sin(theta)`` and cornering drag ``F_y^2 / C_alpha``.
+* thrust ``F_e = eta T(w_e) i_g i_f / R`` at full load (Eq. 3) in the best gear at each speed;
+* resistances ``F_res``: drag ``1/2 rho Cd A v_rel |v_rel|`` (Eq. 9), rolling
+  ``(u0 + u1 v^2) F_z`` (Eqs. 10-11), grade ``m g sin(theta)``, cornering drag ``F_y^2 / C_alpha``.
 
-Solution, per point ``s_i`` of the track's uniform grid (step ``ds``), all in ``q = v^2``:
+Per point ``s_i`` of the track's uniform grid (step ``ds``), everything in ``q = v^2``:
 
-1. Corner limit ``q_lim,i``.  Holding a speed in a corner needs a longitudinal force equal to
-   the resistances ``F_res`` (drag, rolling, grade, cornering drag), and that force shares the
-   friction circle with ``F_y``.  The limit is therefore the largest ``q`` with
-   ``F_y(q)^2 + F_res(q)^2 <= F_max(q)^2`` ("drag compensated"), capped at the top-speed bound
-   ``q_cap`` (the speed at the rev limit in top gear).  Without resistances this is exactly the
-   paper's ``v_c = sqrt(g mu R)`` (Eq. 8), and with downforce only it is the closed form
-   ``v^2 = mu m g / (m|kappa| - mu 1/2 rho ClA)``.  The circle is applied to |F_res| whatever its
-   sign: braking to hold the speed down a hill uses grip too.  Without downforce, cornering drag
-   and wind ``f(q)`` is a quadratic solved in closed form; otherwise a safeguarded Newton.
-2. Backward (braking) pass from every limit: ``q_i = min(q_lim,i, q_{i+1} + 2 ds d_{i+1})`` with
-   ``m d = min(sqrt(F_max^2 - F_y^2), max_brake_force) + F_res`` (the brakes are limited by the
-   tyres and by ``max_brake_force``; the resistances help).
-3. Forward (acceleration) pass under that ceiling:
-   ``q_{i+1} = min(ceiling_{i+1}, q_i + 2 ds (F_x - F_res) / m_eff)`` with
-   ``F_x = min(F_e(v), sqrt(F_max^2 - F_y^2)[, driven-axle limit])``.  Clipping the forward pass
-   at the backward envelope gives exactly ``min(forward, backward)`` of the textbook algorithm
-   (the step map is monotone) and saves storing both.
-4. Closed laps: both passes are repeated around the loop until the speed at ``s = 0`` equals the
-   speed at ``s = L`` (the second lap stops as soon as it meets the first one, usually at the
-   first corner).  Open tracks start from ``v_start`` (default: standing start) and end free
-   (``v_end``, default no constraint).
-5. Lap time ``sum(ds / v_mid)`` with ``v_mid`` the mean of consecutive speeds (exact for constant
-   acceleration over a step).
+1. Corner limit.  Holding a speed in a corner needs a longitudinal force ``F_res``, and that
+   force shares the friction circle with ``F_y``.  The limit is the largest ``q`` with
+   ``F_y(q)^2 + F_res(q)^2 <= F_max(q)^2`` ("drag compensated"), capped at ``q_cap``, the speed
+   at the rev limit in top gear.  Without resistances it is exactly the paper's
+   ``v_c = sqrt(g mu R)`` (Eq. 8); with downforce only, ``v^2 = mu m g / (m|kappa| - mu 1/2 rho
+   ClA)`` (infinite, i.e. ``q_cap``, when the denominator is <= 0).  The circle takes |F_res|
+   whatever its sign: braking to hold the speed down a hill uses grip too.  Without downforce,
+   cornering drag and wind ``f(q)`` is a quadratic (closed form), otherwise a safeguarded Newton.
+   (On a long constant corner the forward pass would settle on this speed by itself; the limit
+   matters for where braking ends, i.e. the corner entry speed.)
+2. Backward (braking) pass: ``q_i = min(q_lim,i, q_{i+1} + 2 ds d_{i+1})`` with
+   ``m d = min(sqrt(F_max^2 - F_y^2), max_brake_force) + F_res`` (explicit, from the known point).
+3. Forward (acceleration) pass under that envelope: ``dq/ds = 2 (F_x - F_res) / m_eff`` with
+   ``F_x = min(F_e, sqrt(F_max^2 - F_y^2)[, driven-axle limit])``, integrated with the midpoint
+   rule (RK2: ``q_m = q_i + ds a(q_i)``, ``q_{i+1} = q_i + 2 ds a(q_m)``) and clipped at the
+   envelope.  Clipping the forward pass at the backward envelope gives exactly
+   ``min(forward, backward)`` (the step is monotone) without storing both.
+4. Closed laps start the forward pass at the slowest point and repeat the lap until the state at
+   the start equals the state at the end (the repeat stops where it meets the first lap, usually
+   at once), so the speed at ``s = 0`` equals the speed at ``s = L``; the braking pass likewise.
+   Open tracks start from ``v_start`` (default: standing start) and end free (or at ``v_end``).
+5. Lap time ``sum(ds / v_mid)``, ``v_mid`` the mean of consecutive speeds; ``t`` is cumulative.
 
-The full-load force envelope is tabulated once per call on a uniform grid of ``xi = (v i_f/R)^2``
-(8192 nodes, linear interpolation, best gear per node), so the inner loop needs no square root
-and no search.  The table uses the exact rules: ``w_e = v i_g i_f / R``; a gear over the rev limit
-gives nothing; below the first table speed the torque is the first table value (the clutch
-slips); past the table end it is held (as ``Vehicle.engine_torque``).  ``shift_speed`` is not used
-here: the QSS driver is ideal and changes gear where the wheel force is largest.
+The full-load force envelope is tabulated once per call (and memoised per powertrain) on a
+uniform grid of ``xi = (v i_f/R)^2`` (8192 nodes, linear interpolation, best gear per node), so
+the loop needs no square root and no search, and per-sample final drive / wheel radius / eta /
+torque scale only rescale it.  Rules: ``w_e = v i_g i_f / R``; a gear over the rev limit gives
+nothing; below the first table speed the torque is the first value (the clutch slips); past the
+table end it is held (as ``Vehicle.engine_torque``).  A batch with more than 16 distinct rev
+limits evaluates the gears one by one instead.  ``shift_speed`` is not used: the QSS driver is
+ideal and uses the gear with the largest wheel force.
 
-Effects (``vehicle.effects``; every parameter overridable per sample as ``"<effect>.<param>"``):
+Effects (``vehicle.effects``; every parameter overridable per sample as ``"<effect>.<param>"``;
+an effect is off unless it is in ``vehicle.effects`` or one of its parameters is in ``params``,
+then its other parameters default to neutral values):
 
-downforce        ``cl_a_m2``: extra ``F_z``; more grip and more rolling resistance.
+downforce        ``cl_a_m2``: extra ``F_z``; more grip and more rolling resistance.  A negative
+                 value (lift) also caps the speed where the tyres would unload.
 cornering_drag   ``cornering_stiffness_n_per_rad``: extra resistance ``F_y^2 / C_alpha``.
 grade            ``elevation_scale``: ``theta = atan(scale * track.grade())``.
 rotating_inertia ``engine_inertia_kg_m2``, ``wheel_inertia_kg_m2`` (all wheels together):
-                 ``m_eff = m + (I_w + I_e (i_g i_f)^2 eta) / R^2`` in the gear in use (contract
-                 form of textbook Eq. 4.17), in acceleration only.
+                 ``m_eff = m + (I_w + I_e (i_g i_f)^2 eta) / R^2`` in the gear in use (the
+                 contract's form of textbook Eq. 4.17), in acceleration only.
 power_loss       ``torque_scale`` multiplies the engine torque.
 wind             ``speed_m_s``, ``direction_deg``: drag on ``v + u_w cos(heading - direction)``,
-                 heading from ``track.heading()``, direction in the same angle convention
-                 (radians from the x axis, counter-clockwise; given in degrees).
-traction_limit   ``cg_height_m`` with ``vehicle.chassis``: the driven axle can push at most
+                 heading from ``track.heading()``, direction in the same convention (angle from
+                 the x axis, counter-clockwise, given in degrees); equal angles are a headwind.
+traction_limit   ``cg_height_m`` with ``vehicle.chassis``: the driven axle pushes at most
                  ``mu F_z,driven`` with longitudinal load transfer (textbook Eqs. 4.7-4.8, 4.21):
-                 FWD ``F_zf = (m g cos(theta) + Z_aero) x_f - m h (a + g sin(theta)) / L``,
-                 RWD ``F_zr = (...) (1 - x_f) + m h (a + g sin(theta)) / L``; the implicit
-                 acceleration is solved in closed form.  Aero load is shared like the static
-                 weight.  AWD: no extra limit.
+                 FWD ``F_zf = F_z x_f - m h (a + g sin(theta)) / L``, RWD
+                 ``F_zr = F_z (1 - x_f) + m h (a + g sin(theta)) / L`` (aero load shared like the
+                 static weight); the implicit acceleration is solved in closed form.  AWD: none.
 shift_time       ``shift_time_s``: at every upshift in the forward pass the engine force is off
-                 over the next ``v t_s`` metres (a coast of ``t_s``).
+                 over the next ``v t_s`` metres (a coast of ``t_s``).  The engaged gear only
+                 goes down where the braking envelope holds the car, so a coast that drops the
+                 speed below the shift point does not hunt between two gears.
 
-An effect is off unless it is in ``vehicle.effects`` or one of its parameters is in ``params``
-(then its other parameters default to neutral values: no inertia, no wind direction ...).
-
-Speed: a batch of N parameter sets runs one loop over the track points, each step vectorised
-over N (float64, columns in chunks, the batch split over two processes when it is large);
-a single lap uses a plain-float loop.  Both kernels share the set-up, the corner limits, the
-force table and the lap-time sum, and the tests check that they agree.
+Kernels: a batch of N parameter sets runs one loop over the track points, each step vectorised
+over N (float64, columns in chunks of 2500, the batch split over two processes when it is large
+and the machine has two cores); up to 24 samples run a plain-float loop one by one.  Both share
+the set-up, the corner limits, the force table and the lap-time sum, and evaluate the same
+expressions in the same order (tests/test_qss.py checks that they agree).  A work array of
+n_points x 2500 floats is kept per thread between calls (first touch of fresh memory is slow);
+``release_buffers()`` drops it.
 """
 
 from __future__ import annotations
@@ -85,7 +90,8 @@ import pandas as pd
 
 from lapsim.errors import LapsimError, TrackError, VehicleError
 
-__all__ = ["LapResult", "BatchResult", "solve_qss", "qss_batch", "EFFECT_PARAMETERS", "FLOAT_FIELDS"]
+__all__ = ["LapResult", "BatchResult", "solve_qss", "qss_batch", "release_buffers",
+           "EFFECT_PARAMETERS", "FLOAT_FIELDS"]
 
 
 # --------------------------------------------------------------------------- results
@@ -519,7 +525,7 @@ class _Setup:
             base = _force_table_uncut(vehicle, rev_max)
             self.H, self.HS, self.hdxi = base
             self.xscale = ifr * ifr / self.hdxi
-            self.rev2 = (rev_all / 1.0) ** 2 if idx is None else rev_all ** 2
+            self.rev2 = rev_all ** 2
             self.ifr2 = ifr * ifr
         self.rev = val("rev_limit")
         # Top-speed bound: the rev limit in top gear (and lift-off, if the car has lift).
@@ -703,12 +709,12 @@ def _backward_plain(V, MK, n, i_from, q, check, fmax2, r1, r0, k2, fbmax, floor)
     return False
 
 
-def _forward_plain(V, MK, G, S, n, last, off, i_from, q, check, fmax2, r1, r0, k2, hk2,
+def _forward_plain(V, MK, G, S, n, i_to, off, i_from, q, check, fmax2, r1, r0, k2, hk2,
                    fscale, xscale, floor, qcap):
     """Forward pass of the plain case, midpoint (RK2) steps in q; True if it met the stored lap."""
     sqrt = math.sqrt
     drop = k2 * (r1 * qcap + r0)    # the largest speed-squared loss of one step (F_x >= 0)
-    for i in range(i_from, last):
+    for i in range(i_from, i_to):
         j = i + 1
         if j == n:
             j = 0
@@ -858,13 +864,13 @@ def _run_scalar(su: _Setup, v_start=None, v_end=None, gears_out: list | None = N
     REM = [0.0] * n if shift else None
     GP = [0] * n if shift else None
     CL = [True] * n if shift else None
-    last = n if closed else n - 1
+    CEIL = list(V) if shift else None       # the braking envelope, kept apart from the laps
 
     QCAP = float(su.q_cap)
     hk2 = 0.5 * k2
 
-    def forward_plain(i_from, q, check, state):
-        return _forward_plain(V, MK, G, S, n, last, off, i_from, q, check, fmax2, r1, r0, k2, hk2,
+    def forward_plain(i_from, i_to, q, check, state):
+        return _forward_plain(V, MK, G, S, n, i_to, off, i_from, q, check, fmax2, r1, r0, k2, hk2,
                               fscale, xscale, floor, QCAP), state
 
     def drive(i, q, cf):
@@ -903,13 +909,13 @@ def _run_scalar(su: _Setup, v_start=None, v_end=None, gears_out: list | None = N
                     fx = ftl
         return fx - fres, kk, gi
 
-    def forward_general(i_from, q, check, state):
+    def forward_general(i_from, i_to, q, check, state):
         # shift state: engaged gear, coast distance left, whether the last step met the ceiling.
         # The engaged gear only goes down on the ceiling (braking / lifting): coasting through
         # a shift must not hunt between two gears.
         gprev, rem, clipped = state if shift else (0, 0.0, True)
         cf = 0.0
-        for i in range(i_from, last):
+        for i in range(i_from, i_to):
             j = i + 1
             if j == n:
                 j = 0
@@ -936,22 +942,29 @@ def _run_scalar(su: _Setup, v_start=None, v_end=None, gears_out: list | None = N
             qn = q + kk * f2
             if qn < floor:
                 qn = floor
+            if shift:
+                # the engaged gear depends on whether the braking envelope stopped the step, so
+                # compare with the envelope itself (CEIL), not with the previous lap's values
+                lim = CEIL[j]
+                clipped = qn >= lim
+                if clipped:
+                    qn = lim
+                if check and qn == V[j] and REM[j] == rem and GP[j] == gprev and CL[j] == clipped:
+                    return True, (gprev, rem, clipped)
+                V[j] = qn
+                q = qn
+                REM[j] = rem
+                GP[j] = gprev
+                CL[j] = clipped
+                continue
             lim = V[j]
             if qn < lim:
                 V[j] = qn
                 q = qn
-                clipped = False
             else:
+                if check:
+                    return True, state
                 q = lim
-                clipped = True
-            if shift:
-                if check and clipped and REM[j] == rem and GP[j] == gprev and CL[j]:
-                    return True, (gprev, rem, clipped)
-                REM[j] = rem
-                GP[j] = gprev
-                CL[j] = clipped
-            elif check and clipped:
-                return True, state
         return False, ((gprev, rem, clipped) if shift else state)
 
     forward = forward_plain if plain else forward_general
@@ -960,16 +973,21 @@ def _run_scalar(su: _Setup, v_start=None, v_end=None, gears_out: list | None = N
         return GEAR[int(q * xscale) + off]
 
     if closed:
-        q_s, st_s = V[0], ((gear_at(V[0]), 0.0, True) if shift else None)
+        # start at the slowest point: the car is on its limit there, so the second lap that
+        # makes the start speed consistent usually stops after a step or two
+        i0 = min(range(n), key=V.__getitem__)
+        q_s, st_s = V[i0], ((gear_at(V[i0]), 0.0, True) if shift else None)
         for lap in range(_MAX_LAPS):
-            done, st_e = forward(0, q_s, lap > 0, st_s)
-            if done or (abs(V[0] - q_s) <= 1e-12 * q_s and st_e == st_s):
+            done, st_e = forward(i0, n, q_s, lap > 0, st_s)
+            if not done:
+                done, st_e = forward(0, i0, V[0], lap > 0, st_e)
+            if done or (abs(V[i0] - q_s) <= 1e-12 * q_s and st_e == st_s):
                 break
-            q_s, st_s = V[0], st_e
+            q_s, st_s = V[i0], st_e
     else:
         q0 = min(V[0], 0.0 if v_start is None else v_start * v_start)
         V[0] = q0
-        forward(0, q0, False, (gear_at(q0), 0.0, True) if shift else None)
+        forward(0, n - 1, q0, False, (gear_at(q0), 0.0, True) if shift else None)
     if gears_out is not None and shift:
         gears_out.extend(GP)
     return V
@@ -1141,8 +1159,8 @@ def _run_vector(su: _Setup, v_start=None, v_end=None, out: np.ndarray | None = N
         REM = np.zeros((n, C))
         GP = np.zeros((n, C), dtype=np.int8)
         CL = np.ones((n, C), dtype=bool)
+        CEIL = V.copy()                              # the braking envelope, kept apart from the laps
     inv_ds = 1.0 / ds
-    last = n if closed else n - 1
     jbuf = np.empty(C, dtype=np.intp)
 
     def engine(q, need_gear):
@@ -1183,18 +1201,27 @@ def _run_vector(su: _Setup, v_start=None, v_end=None, out: np.ndarray | None = N
         fx = minimum(ft, sqrt(maximum(av2, 0.0, out=t1), out=t1), out=t1)
         return np.subtract(fx, fres, out=out)
 
-    def forward_plain(i_from, q, check, state):
-        for i in range(i_from, last):
+    drop = k2 * (r1 * q_cap + r0)            # the largest speed-squared loss of one step (F_x >= 0)
+    drop0 = float(drop[0])
+
+    def forward_plain(i_from, i_to, q, check, state):
+        for i in range(i_from, i_to):
             j = i + 1
             if j == n:
                 j = 0
+            row = V[j]
+            if q[0] - drop0 >= row[0] and np.greater_equal(np.subtract(q, drop, out=t1), row, out=bmask).all():
+                # braking zone of every sample: the step ends above the ceiling whatever the engine does
+                if check:
+                    return True, state
+                q = row
+                continue
             f1 = drive_plain(i, q, fbuf)
             qm = add(q, multiply(hk2, f1, out=f1), out=qbuf)
             minimum(maximum(qm, floor, out=qm), q_cap_f, out=qm)
             f2 = drive_plain(i, qm, fbuf)
             qn = add(q, multiply(k2, f2, out=f2), out=f2)
             maximum(qn, floor, out=qn)
-            row = V[j]
             if check and (qn >= row).all():
                 return True, state
             minimum(qn, row, out=row)
@@ -1231,11 +1258,11 @@ def _run_vector(su: _Setup, v_start=None, v_end=None, out: np.ndarray | None = N
             fx = minimum(fx, ftl)
         return fx - fres, kk
 
-    def forward_general(i_from, q, check, state):
+    def forward_general(i_from, i_to, q, check, state):
         if shift:
             gprev, rem, clipped = state
         cf = 0.0
-        for i in range(i_from, last):
+        for i in range(i_from, i_to):
             j = i + 1
             if j == n:
                 j = 0
@@ -1252,11 +1279,13 @@ def _run_vector(su: _Setup, v_start=None, v_end=None, out: np.ndarray | None = N
             qn = maximum(q + kk * f2, floor)
             row = V[j]
             if shift:
-                clipped = qn >= row
-                if check and clipped.all() and np.array_equal(REM[j], rem) and np.array_equal(GP[j], gprev) \
-                        and CL[j].all():
+                ceil = CEIL[j]                       # see _run_scalar: compare with the envelope
+                clipped = qn >= ceil
+                qn = minimum(qn, ceil)
+                if check and np.array_equal(qn, row) and np.array_equal(REM[j], rem) \
+                        and np.array_equal(GP[j], gprev) and np.array_equal(CL[j], clipped):
                     return True, (gprev, rem, clipped)
-                minimum(qn, row, out=row)
+                row[:] = qn
                 REM[j] = rem
                 GP[j] = gprev
                 CL[j] = clipped
@@ -1276,17 +1305,20 @@ def _run_vector(su: _Setup, v_start=None, v_end=None, out: np.ndarray | None = N
         return x is None or all(np.array_equal(u, w) for u, w in zip(x, y))
 
     if closed:
-        q_s = V[0].copy()
+        i0 = int(np.argmin(V[:, 0]))          # the slowest point of the first sample (see _run_scalar)
+        q_s = V[i0].copy()
         st_s = start_state(q_s)
         for lap in range(_MAX_LAPS):
-            done, st_e = forward(0, q_s, lap > 0, st_s)
-            if done or (np.all(np.abs(V[0] - q_s) <= 1e-12 * q_s) and same_state(st_s, st_e)):
+            done, st_e = forward(i0, n, q_s, lap > 0, st_s)
+            if not done:
+                done, st_e = forward(0, i0, V[0], lap > 0, st_e)
+            if done or (np.all(np.abs(V[i0] - q_s) <= 1e-12 * q_s) and same_state(st_s, st_e)):
                 break
-            q_s, st_s = V[0].copy(), st_e
+            q_s, st_s = V[i0].copy(), st_e
     else:
         np.minimum(V[0], 0.0 if v_start is None else v_start * v_start, out=V[0])
         q0 = V[0].copy()
-        forward(0, q0, False, start_state(q0))
+        forward(0, n - 1, q0, False, start_state(q0))
     return V
 
 
