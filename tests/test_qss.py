@@ -82,11 +82,14 @@ def loop_with_hills() -> Track:
 
 
 def engine_force(car: Vehicle, v: float, torque_scale: float = 1.0) -> tuple[float, int]:
-    """max over gears of eta T(w_e) i_g i_f / R, a gear over the rev limit giving nothing."""
+    """max over gears of eta T(w_e) i_g i_f / R; a gear over its limit gives nothing: the
+    shift speed for every gear but the top one (the FMU driver shifts there), the rev limit
+    for top gear."""
     best, gear = 0.0, len(car.gear_ratios) - 1
     for g, ig in enumerate(car.gear_ratios):
         we = v * ig * car.final_drive_ratio / car.wheel_radius
-        if we > car.rev_limit:
+        limit = car.rev_limit if g == len(car.gear_ratios) - 1 else min(car.shift_speed, car.rev_limit)
+        if we > limit:
             continue
         torque = np.interp(we, car.engine_speed_table, car.engine_torque_table) * torque_scale
         f = car.driveline_efficiency * torque * ig * car.final_drive_ratio / car.wheel_radius
@@ -109,7 +112,7 @@ def wot_reference(car: Vehicle, v0: float, length: float, *, grade=0.0, wind=0.0
         drag = 0.5 * car.air_density * car.drag_coefficient * car.frontal_area * vr * abs(vr)
         roll = (car.rolling_resistance_u0 + car.rolling_resistance_u1 * v * v) * fz
         ratio = car.gear_ratios[gear] * car.final_drive_ratio
-        m_eff = m + (wheel_inertia + engine_inertia * ratio**2 * car.driveline_efficiency) / car.wheel_radius**2
+        m_eff = m + (wheel_inertia + engine_inertia * ratio**2) / car.wheel_radius**2  # textbook Eq. 4.17
         return (fx - drag - roll - m * g * math.sin(theta)) / m_eff
 
     if v0 > 0:

@@ -27,11 +27,16 @@ def engine_speed_in_gear(vehicle, speed: float) -> np.ndarray:
 
 
 def select_gear(vehicle, speed: float, gear: int) -> int:
-    """Upshift at the shift speed, downshift to the lowest gear that stays below it."""
+    """The gear with the most wheel force among those allowed, as the quasi-steady solver
+    chooses: gears below top up to the shift speed, top gear up to the rev limit. Upshifts
+    go one gear at a time; a downshift waits until the lower gear lands clearly below the
+    shift speed, so the driver does not hunt between two gears."""
     n = len(vehicle.gear_ratios)
     engine = engine_speed_in_gear(vehicle, speed)
-    below = np.flatnonzero(engine < vehicle.shift_speed)
-    target = int(below[0]) + 1 if below.size else n
+    limits = np.full(n, min(vehicle.shift_speed, vehicle.rev_limit))
+    limits[-1] = vehicle.rev_limit
+    force = np.where(engine <= limits, vehicle.engine_torque(engine) * np.asarray(vehicle.gear_ratios), 0.0)
+    target = int(np.argmax(force)) + 1 if force.max() > 0 else n
     if target > gear:
         return gear + 1
     if target < gear and engine[target - 1] < DOWNSHIFT_MARGIN * vehicle.shift_speed:

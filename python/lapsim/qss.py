@@ -40,8 +40,10 @@ the loop needs no square root and no search, and per-sample final drive / wheel 
 torque scale only rescale it.  Rules: ``w_e = v i_g i_f / R``; a gear over the rev limit gives
 nothing; below the first table speed the torque is the first value (the clutch slips); past the
 table end it is held (as ``Vehicle.engine_torque``).  A batch with more than 16 distinct rev
-limits evaluates the gears one by one instead.  ``shift_speed`` is not used: the QSS driver is
-ideal and uses the gear with the largest wheel force.
+limits evaluates the gears one by one instead.  Gear choice: the gear with the largest wheel
+force among those allowed, where every gear but the top one is allowed up to the vehicle's
+``shift_speed`` (the driver lapping the FMU shifts there) and top gear up to the rev limit;
+``shift_speed`` overridden per sample is validated but the table uses the vehicle's.
 
 Effects (``vehicle.effects``; every parameter overridable per sample as ``"<effect>.<param>"``;
 an effect is off unless it is in ``vehicle.effects`` or one of its parameters is in ``params``,
@@ -52,8 +54,8 @@ downforce        ``cl_a_m2``: extra ``F_z``; more grip and more rolling resistan
 cornering_drag   ``cornering_stiffness_n_per_rad``: extra resistance ``F_y^2 / C_alpha``.
 grade            ``elevation_scale``: ``theta = atan(scale * track.grade())``.
 rotating_inertia ``engine_inertia_kg_m2``, ``wheel_inertia_kg_m2`` (all wheels together):
-                 ``m_eff = m + (I_w + I_e (i_g i_f)^2 eta) / R^2`` in the gear in use (the
-                 contract's form of textbook Eq. 4.17), in acceleration only.
+                 ``m_eff = m + (I_w + I_e (i_g i_f)^2) / R^2`` in the gear in use (the
+                 textbook's Eq. 4.17), in acceleration only.
 power_loss       ``torque_scale`` multiplies the engine torque.
 wind             ``speed_m_s``, ``direction_deg``: drag on ``v + u_w cos(heading - direction)``,
                  heading from ``track.heading()``, direction in the same convention (angle from
@@ -330,7 +332,11 @@ def _force_table(vehicle, rev: float) -> dict:
     u = np.sqrt(np.arange(m) * dxi)               # gearbox output speed, rad/s
     we = u[None, :] * gears[:, None]              # (gears, nodes) engine speed
     force = np.interp(we, w_tab, t_tab) * gears[:, None]
-    force[we > rev * (1.0 + 1e-12)] = 0.0
+    # The gears below top are held only up to the shift speed, as the driver lapping the FMU
+    # does; top gear runs to the rev limit.
+    caps = np.full(gears.size, min(float(vehicle.shift_speed), rev))
+    caps[-1] = rev
+    force[we > caps[:, None] * (1.0 + 1e-12)] = 0.0
     best = np.argmax(force, axis=0)
     g = force[best, np.arange(m)]
     best[g <= 0] = len(gears) - 1                 # over the rev limit everywhere: top gear
@@ -347,7 +353,7 @@ _TABLE_CACHE: dict = {}
 def _force_table_cached(vehicle, rev: float) -> dict:
     """_force_table, memoised on the powertrain (tables are immutable once built)."""
     key = (tuple(vehicle.gear_ratios), tuple(vehicle.engine_speed_table),
-           tuple(vehicle.engine_torque_table), float(rev))
+           tuple(vehicle.engine_torque_table), float(rev), float(vehicle.shift_speed))
     tab = _TABLE_CACHE.get(key)
     if tab is None:
         if len(_TABLE_CACHE) >= 64:
@@ -526,6 +532,7 @@ class _Setup:
             self.H, self.HS, self.hdxi = base
             self.xscale = ifr * ifr / self.hdxi
             self.rev2 = rev_all ** 2
+            self.shift2 = np.minimum(float(vehicle.shift_speed), rev_all) ** 2  # gears below top
             self.ifr2 = ifr * ifr
         self.rev = val("rev_limit")
         # Top-speed bound: the rev limit in top gear (and lift-off, if the car has lift).
@@ -575,7 +582,7 @@ class _Setup:
             if np.any(np.asarray(ie) != 0) or np.any(np.asarray(iw) != 0):
                 self.rot = True
                 self.meff_a = m + iw / (radius * radius)
-                self.meff_b = ie * eta * ifr * ifr
+                self.meff_b = ie * ifr * ifr  # textbook Eq. 4.17: no efficiency on the inertia term
         # Traction limit.
         self.tl = False
         if "traction_limit" in on and vehicle.drive != "AWD":
@@ -1148,6 +1155,7 @@ def _run_vector(su: _Setup, v_start=None, v_end=None, out: np.ndarray | None = N
         H, HS = su.H, su.HS
         rev2, ifr2 = su.rev2, su.ifr2
         rev2_tol = rev2 * (1.0 + 1e-12)
+        shift2_tol = su.shift2 * (1.0 + 1e-12)
     gr2 = su.gr2
     ngear = gr2.size
     if rot:
@@ -1181,7 +1189,7 @@ def _run_vector(su: _Setup, v_start=None, v_end=None, out: np.ndarray | None = N
         gi = np.full(C, ngear - 1, dtype=np.intp)
         for gidx in range(ngear):
             h = H[gidx].take(jx) + frac * HS[gidx].take(jx)
-            h = np.where(q * (ifr2 * gr2[gidx]) <= rev2_tol, h, 0.0)
+            h = np.where(q * (ifr2 * gr2[gidx]) <= (rev2_tol if gidx == ngear - 1 else shift2_tol), h, 0.0)
             better = h > best
             best = np.where(better, h, best)
             gi = np.where(better, gidx, gi)
