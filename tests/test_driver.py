@@ -70,6 +70,7 @@ def test_gear_selection_shifts_up_at_the_shift_speed_and_down_when_slow(car):
     assert select_gear(car, 0.99 * at_shift, 1) == 1
     assert select_gear(car, 1.01 * at_shift, 1) == 2
     assert select_gear(car, 5.0, 5) == 1
+    assert select_gear(car, 5.0, 5, may_downshift=False) == 5  # at full throttle the driver holds the gear
 
 
 def test_a_car_that_cannot_finish_is_reported(track, car):

@@ -18,7 +18,6 @@ from .errors import FmuError, LapsimError
 from .fmu import CarFmu, fmu_parameters
 
 CONTROL_STEP = 0.01  # s; the control loop runs at 100 Hz
-DOWNSHIFT_MARGIN = 0.97  # downshift only when the lower gear lands this far below the shift speed
 
 
 def engine_speed_in_gear(vehicle, speed: float) -> np.ndarray:
@@ -26,20 +25,26 @@ def engine_speed_in_gear(vehicle, speed: float) -> np.ndarray:
     return speed * np.asarray(vehicle.overall_ratios) / vehicle.wheel_radius
 
 
-def select_gear(vehicle, speed: float, gear: int) -> int:
-    """The gear with the most wheel force among those allowed, as the quasi-steady solver
-    chooses: gears below top up to the shift speed, top gear up to the rev limit. Upshifts
-    go one gear at a time; a downshift waits until the lower gear lands clearly below the
-    shift speed, so the driver does not hunt between two gears."""
+def best_gear(vehicle, speed: float) -> int:
+    """The gear with the most wheel force among those allowed at ``speed``, as the
+    quasi-steady solver chooses: gears below top up to the shift speed, top gear up to the
+    rev limit."""
     n = len(vehicle.gear_ratios)
     engine = engine_speed_in_gear(vehicle, speed)
     limits = np.full(n, min(vehicle.shift_speed, vehicle.rev_limit))
     limits[-1] = vehicle.rev_limit
     force = np.where(engine <= limits, vehicle.engine_torque(engine) * np.asarray(vehicle.gear_ratios), 0.0)
-    target = int(np.argmax(force)) + 1 if force.max() > 0 else n
+    return int(np.argmax(force)) + 1 if force.max() > 0 else n
+
+
+def select_gear(vehicle, speed: float, gear: int, may_downshift: bool = True) -> int:
+    """Upshift one gear at a time towards the best gear; downshift straight to it, but only
+    when the driver is not at full throttle (braking, or holding a corner speed), as the
+    quasi-steady solver does, so a coast after an upshift never triggers a downshift."""
+    target = best_gear(vehicle, speed)
     if target > gear:
         return gear + 1
-    if target < gear and engine[target - 1] < DOWNSHIFT_MARGIN * vehicle.shift_speed:
+    if target < gear and may_downshift:
         return target
     return gear
 
@@ -82,7 +87,7 @@ def accelerate(car: CarFmu, vehicle, duration: float = 90.0, v0: float = 0.0) ->
         steps = int(round(duration / CONTROL_STEP))
         for k in range(steps + 1):
             outputs = session.outputs()
-            gear = select_gear(vehicle, outputs["v"], gear)
+            gear = select_gear(vehicle, outputs["v"], gear, may_downshift=False)
             session.set_inputs(1.0, 0.0, gear)
             _record(rows, session.time, outputs, gear, 1.0, 0.0)
             if k < steps:
@@ -228,9 +233,7 @@ def drive_lap(track, vehicle, fmu: CarFmu | None = None, *, v0: float | None = N
     shift_time = _effect(vehicle, "shift_time", "shift_time_s", 0.0)
     horizon = max_time_factor * track.length / max(np.sqrt(vehicle.friction_coefficient * vehicle.gravity * 30.0), 1.0)
     rows = []
-    gear = select_gear(vehicle, v0, 1)
-    while gear > 1 and engine_speed_in_gear(vehicle, v0)[gear - 1] < 0.6 * vehicle.shift_speed:
-        gear -= 1
+    gear = best_gear(vehicle, v0)
     shifting_until, accel = -1.0, 0.0
     with fmu.session(parameters, v0=v0) as session:
         k = 0
@@ -248,23 +251,25 @@ def drive_lap(track, vehicle, fmu: CarFmu | None = None, *, v0: float | None = N
                 extra = {"curvature": curvature, "road_grade": grade,
                          "heading": plan.at(s, plan.heading) if plan.heading is not None else 0.0}
 
-            new_gear = select_gear(vehicle, v, gear)
-            if new_gear > gear and shift_time > 0.0:
-                shifting_until = time + shift_time
-            gear = new_gear
-
             # Aim to be on the braking curve at the next control step: far below it this asks
             # for more than the engine has, which is full throttle.
             v_target = plan.at(s + v * CONTROL_STEP, plan.braking)
             accel_wanted = (v_target - v) / CONTROL_STEP
+            resistances = out["drag_force"] + out["rolling_force"] + out.get("grade_force", 0.0) + out.get("cornering_force", 0.0)
+            wanted = vehicle.mass * accel_wanted + resistances  # from the tyres, for the chassis
+
+            following = wanted < wot_traction(vehicle, v, gear)
+            new_gear = select_gear(vehicle, v, gear, may_downshift=following)
+            if new_gear > gear and shift_time > 0.0:
+                shifting_until = time + shift_time
+            gear = new_gear
+
             available = _tyre_force_available(vehicle, v, curvature, grade)
             if v > v_target:
                 # Over the curve the friction circle has no braking left (the lateral force
                 # grows with the excess speed); the driver trades cornering force to get back
                 # on it, as a real one does, rather than run ever faster into the corner.
                 available = _tyre_force_available(vehicle, v, 0.0, grade)
-            resistances = out["drag_force"] + out["rolling_force"] + out.get("grade_force", 0.0) + out.get("cornering_force", 0.0)
-            wanted = vehicle.mass * accel_wanted + resistances  # from the tyres, for the chassis
             # The rotating parts' share of an acceleration comes from the engine or the brakes,
             # not through the tyre contact (textbook Eq. 4.17).
             rotating = rotating_mass(vehicle, gear) * accel_wanted
