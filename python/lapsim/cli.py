@@ -205,6 +205,226 @@ def _cmd_synth(args) -> int:
     return 0
 
 
+def _cmd_diagnose(args) -> int:
+    import json as json_module
+    import sys as _sys
+    from pathlib import Path
+
+    from ._io import atomic_write_text
+    from .diagnose import _on_grid, diagnose, diagnosis_html, track_with_log_elevation
+    from .logdata import read_log, split_laps, track_from_log
+    from .track import load_track
+    from .vehicle import load_vehicle, save_vehicle
+
+    outputs = [Path(p).resolve() for p in (args.json, args.report, args.out, args.fmu_out) if p]
+    if len(set(outputs)) < len(outputs):
+        raise LapsimError("--json, --report, --out and --fmu-out must be different files")
+    vehicle = load_vehicle(args.vehicle)
+    laps = split_laps(read_log(args.log))
+    if not laps:
+        raise LapsimError(f"{args.log}: no complete lap in the log")
+    holdout = split_laps(read_log(args.holdout_log)) if args.holdout_log else None
+    fastest = min(laps, key=lambda lap: lap.lap_time)
+    if args.track:
+        track = load_track(args.track)
+    else:
+        track = track_from_log(fastest, gps_smoothing_m=args.gps_smoothing)
+    track = track_with_log_elevation(track, fastest)
+    say = (lambda message: print(f"diagnose: {message}", file=_sys.stderr)) if not args.quiet else None
+    json_path = Path(args.json)
+    vehicle_out = Path(args.out) if args.out else json_path.with_suffix(".vehicle.toml")
+    fmu_out = Path(args.fmu_out) if args.fmu_out else json_path.with_suffix(".fmu")
+    result = diagnose(track, vehicle, laps, holdout, fmu_check=not args.no_fmu_check,
+                      variant_fmu=fmu_out, progress=say)
+    summary = result.to_json()
+    summary["vehicle_file"] = str(vehicle_out)
+    page = diagnosis_html(result, track, _on_grid([fastest], track)[0], f"Diagnosis: {Path(args.log).name}") \
+        if args.report else None
+    save_vehicle(result.extended_vehicle, vehicle_out)
+    atomic_write_text(json_path, json_module.dumps(summary, indent=2, default=float))
+    if page is not None:
+        atomic_write_text(args.report, page)
+    for key in ("cause", "parameter", "value", "uncertainty", "rmse_before_kmh", "rmse_after_kmh",
+                "lap_time_error_before_pct", "lap_time_error_after_pct"):
+        value = summary[key]
+        print(f"{key}: {value:.4g}" if isinstance(value, float) else f"{key}: {value}")
+    return 0
+
+
+def _cmd_estimate(args) -> int:
+    import math
+    from pathlib import Path
+
+    from ._io import atomic_write_text
+    from .compare import compare_lap
+    from .estimate import calibrate, parse_range, report_html, result_json, train_test_checks
+    from .logdata import read_log, select_lap, track_from_log
+    from .qss import solve_qss
+    from .track import load_track
+    from .vehicle import dumps_toml, load_vehicle, vehicle_from_dict, vehicle_to_dict
+
+    def which_lap(text, option):
+        text = text.strip().lower()
+        if text == "fastest":
+            return "fastest"
+        try:
+            return int(text)
+        except ValueError:
+            raise LapsimError(f"{option} must be 'fastest' or a lap number (got {text!r})") from None
+
+    if not (math.isfinite(args.ds) and args.ds > 0):
+        raise LapsimError(f"--ds must be a positive number of metres (got {args.ds})")
+    if args.test_track and not args.test_log:
+        raise LapsimError("--test-track needs --test-log")
+    outputs = [Path(p).resolve() for p in (args.out, args.json, args.report) if p]
+    if len(set(outputs)) < len(outputs):
+        raise LapsimError("--out, --json and --report must be different files")
+    ranges = dict(parse_range(item) for item in args.range or [])
+    params = args.params.strip()
+    params = "auto" if params.lower() == "auto" else [p for p in params.split(",") if p.strip()]
+    if args.doe_runs < 0 or (params == "auto" and args.doe_runs == 0):
+        raise LapsimError("--doe-runs must be >= 0, and > 0 with --params auto")
+    run_dir = Path(args.run_dir) if args.run_dir else Path(args.out).with_name(Path(args.out).stem + ".estimate-run")
+
+    log = read_log(args.log)
+    lap = select_lap(log, which_lap(args.lap, "--lap"))
+    vehicle = load_vehicle(args.vehicle)
+    if args.track:
+        track, track_source = load_track(args.track).resampled(args.ds), str(args.track)
+    else:
+        track, track_source = track_from_log(lap, ds=args.ds), "from the log (GPS path of the lap)"
+    test = None
+    if args.test_log:
+        test_lap = select_lap(read_log(args.test_log), which_lap(args.test_lap, "--test-lap"))
+        if args.test_track:
+            test_track = load_track(args.test_track).resampled(args.ds)
+        elif args.track:
+            test_track = track
+        else:
+            test_track = track_from_log(test_lap, ds=args.ds)
+        test = (test_track, test_lap)
+
+    quiet = args.quiet
+    say = (lambda msg: None) if quiet else (lambda msg: print(f"lapsim estimate: {msg}", file=sys.stderr))
+    cal = calibrate(track, vehicle, lap, params=params, ranges=ranges, samples=args.samples, seed=args.seed,
+                    chunk_size=args.chunk, run_dir=run_dir, resume=args.resume, dask=args.dask,
+                    progress=False if quiet else None, explore=args.doe_runs > 0,
+                    doe_runs=max(args.doe_runs, 1), log=say)
+    say("train/test checks (QSS, FMU driver)")
+    checks, notes = train_test_checks(vehicle, cal.vehicle, (track, lap), test, fmu=not args.no_fmu, ds=args.ds)
+    inputs = {"log": str(args.log), "lap": lap.number, "lap_time_measured_s": lap.lap_time,
+              "vehicle": str(args.vehicle), "track": track_source, "ds_m": args.ds,
+              "test_log": str(args.test_log) if args.test_log else None,
+              "test_lap": test[1].number if test else None}
+    doc = result_json(cal, checks, inputs=inputs, extra_warnings=notes)
+
+    # everything is rendered before the first file is written: a failure writes nothing
+    header = [f"# calibrated by lapsim estimate from {Path(args.log).name} lap {lap.number} "
+              f"({lap.lap_time:.3f} s), seed {args.seed}, {args.samples} samples"]
+    for k, e in doc["estimates"].items():
+        header.append(f"#   {k} = {e['value']:.6g} +- {e['uncertainty']:.2g} (1 sigma)"
+                      + ("" if e["identifiable"] else "  [trades with another parameter]"))
+    toml_text = "\n".join(header) + "\n" + dumps_toml(vehicle_to_dict(cal.vehicle))
+    import tomllib
+
+    vehicle_from_dict(tomllib.loads(toml_text), source=str(args.out))   # it reads back
+    json_text = json.dumps(doc, indent=2) + "\n" if args.json else None
+    report_text = None
+    if args.report:
+        comparison = compare_lap(lap, solve_qss(track, cal.vehicle), ds=args.ds, track_length=track.length)
+        report_text = report_html(cal, doc, comparison=comparison,
+                                  title=f"lapsim estimate: {vehicle.name} on {Path(args.log).name} lap {lap.number}",
+                                  parameters={**inputs, "parameters": ", ".join(cal.names),
+                                              "samples": args.samples, "seed": args.seed,
+                                              "run folder": str(run_dir)})
+    written = []
+    try:
+        for path, content in ((args.out, toml_text), (args.json, json_text), (args.report, report_text)):
+            if content is not None:
+                atomic_write_text(path, content)
+                written.append(Path(path))
+    except OSError as error:
+        for done in written:  # all or nothing
+            done.unlink(missing_ok=True)
+        raise LapsimError(f"cannot write {path}: {error.strerror or error}") from None
+
+    for k, e in doc["estimates"].items():
+        flag = "" if e["identifiable"] else "  (not identifiable individually)"
+        print(f"{k}: {e['value']:.5g} +- {e['uncertainty']:.2g}{flag}")
+    for t in doc["tradeoffs"]:
+        if t["kind"] == "pair":
+            i = t["identified"]
+            print(f"identified: {i['name']} = {i['value']:.5g} +- {i['uncertainty']:.2g}")
+    c = doc["cost"]
+    before = f"{c['initial_rmse_kmh']:.3f} -> " if c["initial_rmse_kmh"] is not None else ""
+    print(f"speed_rmse_kmh: {before}{c['calibrated_rmse_kmh']:.3f}")
+    for label, entry in doc["checks"].items():
+        for key in ("qss_before", "qss_after", "fmu_after"):
+            m = entry.get(key)
+            if m and "error" not in m:
+                print(f"{label} {key.replace('_', ' ')}: lap_time_error_pct {m['lap_time_error_pct']:+.3f}, "
+                      f"speed_rmse_kmh {m['speed_rmse_kmh']:.3f}")
+    for w in doc["warnings"]:
+        print(f"warning: {w}", file=sys.stderr)
+    return 0
+
+
+def _cmd_identify(args) -> int:
+    import math
+    from pathlib import Path
+
+    from ._io import atomic_write_text
+    from .identify import identify_log
+    from .identify_report import identification_report_html
+    from .report import data_credit
+    from .vehicle import save_vehicle
+
+    lap_arg = args.lap.strip().lower()
+    if lap_arg in ("all", "fastest"):
+        which = lap_arg
+    else:
+        try:
+            which = int(lap_arg)
+        except ValueError:
+            raise LapsimError(f"--lap must be 'fastest', 'all' or a lap number (got {args.lap!r})") from None
+    if not math.isfinite(args.mass_kg):
+        raise LapsimError(f"--mass-kg must be a finite number of kg (got {args.mass_kg})")
+    outputs = [Path(p).resolve() for p in (args.out, args.report, args.json) if p]
+    if len(set(outputs)) < len(outputs):
+        raise LapsimError("--out, --report and --json must be different files")
+    result = identify_log(args.log, args.mass_kg, drive=args.drive, base=args.base, lap=which,
+                          final_drive=args.final_drive)
+    # everything is rendered before the first file is written: a failure writes nothing
+    parameters = {"log": str(args.log), "data": result.data_label, "mass [kg]": args.mass_kg,
+                  "drive": args.drive or "from the base", "base": str(args.base) if args.base else "bundled default",
+                  "final drive": args.final_drive if args.final_drive is not None else "from the base"}
+    report_text = (identification_report_html(result, credit=data_credit(args.log), parameters=parameters)
+                   if args.report else None)
+    json_text = json.dumps(result.to_dict(), indent=2) + "\n" if args.json else None
+    written = []
+    try:
+        save_vehicle(result.vehicle, args.out)
+        written.append(Path(args.out))
+        for path, content in ((args.report, report_text), (args.json, json_text)):
+            if content is not None:
+                atomic_write_text(path, content)
+                written.append(Path(path))
+    except OSError as error:
+        for done in written:  # all or nothing
+            done.unlink(missing_ok=True)
+        raise LapsimError(f"cannot write {error.filename or args.out}: {error.strerror or error}") from None
+    print(f"wrote {args.out}: {result.vehicle.name}")
+    for key, e in result.values.items():
+        value = e.value if not isinstance(e.value, float) else f"{e.value:.5g}"
+        if isinstance(e.value, list):
+            value = "[" + ", ".join(f"{x:.4g}" for x in e.value) + "]"
+        unc = f" +- {e.uncertainty:.3g}" if isinstance(e.uncertainty, float) else ""
+        print(f"{key}: {value}{unc} {e.unit} ({e.source})".replace("  (", " ("))
+    for key, why in result.not_identified.items():
+        print(f"not identified: {key}: {why}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lapsim", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
@@ -261,6 +481,68 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--noiseless", action="store_true", help="no sensor noise, no dropouts, an ideal driver")
     synth.add_argument("--out", required=True, help="CSV to write")
     synth.set_defaults(run=_cmd_synth)
+
+    diag = commands.add_parser("diagnose", help="find what the model gets wrong, name the cause, measure the gain")
+    diag.add_argument("--log", required=True, help="logger export with one or more laps")
+    diag.add_argument("--vehicle", required=True, help="vehicle TOML (the base model)")
+    diag.add_argument("--track", default=None, help="circuit file (default: from the log's GPS)")
+    diag.add_argument("--holdout-log", default=None, help="held-out laps from another log of the same circuit")
+    diag.add_argument("--json", required=True, help="diagnosis JSON to write")
+    diag.add_argument("--report", default=None, help="HTML report to write")
+    diag.add_argument("--out", default=None, help="extended vehicle TOML (default: next to --json)")
+    diag.add_argument("--fmu-out", default=None, help="FMU variant with the fitted effect (default: next to --json)")
+    diag.add_argument("--gps-smoothing", type=float, default=None, help="GPS line smoothing, m RMS (track from the log)")
+    diag.add_argument("--no-fmu-check", action="store_true", help="skip the FMU driver lap before/after")
+    diag.add_argument("--quiet", action="store_true", help="no progress messages")
+    diag.set_defaults(run=_cmd_diagnose)
+
+    est = commands.add_parser("estimate", help="calibrate Cd, eta, mu (or others) on a logged lap: DOE, OLHS Monte "
+                                                "Carlo, least squares, uncertainties, train/test")
+    est.add_argument("--log", required=True, help="training log (AiM / MoTeC / plain CSV)")
+    est.add_argument("--vehicle", required=True, help="vehicle TOML to start from")
+    where = est.add_mutually_exclusive_group()
+    where.add_argument("--track", default=None, help="circuit file (default: the circuit from the log)")
+    where.add_argument("--track-from-log", action="store_true", help="build the circuit from the log's GPS (default)")
+    est.add_argument("--lap", default="fastest", help="'fastest' or a lap number (default fastest)")
+    est.add_argument("--params", default="drag_coefficient,driveline_efficiency,friction_coefficient",
+                     help="comma-separated parameters to estimate (vehicle fields, effect.param, Cd/mu/eta/u0/u1), "
+                          "or 'auto' for those the design exploration keeps")
+    est.add_argument("--samples", type=int, default=10000, help="Monte Carlo samples (default 10000)")
+    est.add_argument("--seed", type=int, default=0, help="seed of the designs (default 0)")
+    est.add_argument("--range", action="append", metavar="NAME=LO:HI",
+                     help="parameter range, e.g. drag_coefficient=0.3:0.6 (repeatable)")
+    est.add_argument("--dask", default=None, metavar="ADDR|local",
+                     help="spread the chunks over a Dask cluster: tcp://host:8786, or 'local' for a LocalCluster")
+    est.add_argument("--resume", action="store_true", help="continue the run in the run folder (same request)")
+    est.add_argument("--run-dir", default=None, help="run folder (default: <out stem>.estimate-run next to --out)")
+    est.add_argument("--chunk", type=int, default=None, help="samples per chunk (default 2500)")
+    est.add_argument("--doe-runs", type=int, default=128, help="design-exploration runs (0: skip it)")
+    est.add_argument("--test-log", default=None, help="held-out log to predict with the calibrated car")
+    est.add_argument("--test-lap", default="fastest", help="lap of --test-log (default fastest)")
+    est.add_argument("--test-track", default=None,
+                     help="circuit of --test-log (default: --track if given, else from the test log)")
+    est.add_argument("--ds", type=float, default=1.0, help="grid step, m")
+    est.add_argument("--no-fmu", action="store_true", help="skip the final check through the FMU driver lap")
+    est.add_argument("--quiet", action="store_true", help="no progress bar and no progress messages")
+    est.add_argument("--out", required=True, help="calibrated vehicle TOML to write")
+    est.add_argument("--json", default=None, help="write the estimates, uncertainties and checks as JSON here")
+    est.add_argument("--report", default=None, help="write an HTML report here (figures embedded)")
+    est.set_defaults(run=_cmd_estimate)
+
+    ident = commands.add_parser("identify", help="make a vehicle file from a log: gears, torque curve, drag, "
+                                                 "rolling resistance, grip, brakes, with sources and uncertainties")
+    ident.add_argument("--log", required=True, help="logger export (AiM / MoTeC / plain CSV)")
+    ident.add_argument("--mass-kg", required=True, type=float, help="vehicle mass with the driver, kg")
+    ident.add_argument("--drive", default=None, choices=["FWD", "RWD", "AWD"], help="driven axle (default: the base's)")
+    ident.add_argument("--base", default=None,
+                       help="vehicle TOML for what the log cannot give (default: the bundled touring car)")
+    ident.add_argument("--lap", default="all", help="'all' (the whole log, default), 'fastest' or a lap number")
+    ident.add_argument("--final-drive", type=float, default=None,
+                       help="final drive ratio, to split the overall ratios (default: the base's)")
+    ident.add_argument("--out", required=True, help="identified vehicle TOML to write")
+    ident.add_argument("--report", default=None, help="write an HTML report here (figures embedded)")
+    ident.add_argument("--json", default=None, help="write every value, its source and uncertainty as JSON here")
+    ident.set_defaults(run=_cmd_identify)
 
     return parser
 

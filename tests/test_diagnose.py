@@ -1,0 +1,146 @@
+"""The hidden-effect suite: synth hides an effect in measured-like laps, diagnose must find it.
+
+Every effect of the contract, and a control without one. Each case draws its magnitude and
+its synth seed from a seeded generator, from a range where the effect is material for the
+car, so the test author does not pick the easy value. The circuit is one the bundled cars
+were not tuned on. The fits run on the quasi-steady solver; the before -> after gain is the
+FMU driver lap against the held-out laps.
+"""
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from lapsim.cli import main
+from lapsim.diagnose import diagnose, track_with_log_elevation
+from lapsim.logdata import read_log, split_laps
+from lapsim.synth import synthesize, write_synthetic_log
+from lapsim.track import track_from_segments
+from lapsim.vehicle import EXAMPLE_VEHICLE, load_vehicle
+
+RNG_SEED = 20261213
+
+
+def diagnosis_circuit():
+    """A closed loop of four 90-degree corners of very different radii: 3.2 km."""
+    width, height, radii = 1300.0, 520.0, [28.0, 130.0, 55.0, 220.0]
+    straights = [width - radii[3] - radii[0], height - radii[0] - radii[1],
+                 width - radii[1] - radii[2], height - radii[2] - radii[3]]
+    types, lengths, radius = [], [], []
+    for straight, r in zip(straights, radii):
+        types += ["straight", "left"]
+        lengths += [straight, math.pi * r / 2]
+        radius += [None, r]
+    return track_from_segments(types, lengths, radius, name="diagnosis test circuit")
+
+
+def hilly(track, amplitude_m):
+    """The same circuit over hills: two climbs and descents per lap."""
+    elevation = amplitude_m * np.sin(2 * np.pi * 2 * track.s / track.length)
+    return dataclasses.replace(track, elevation=elevation)
+
+
+def powerful(car):
+    """A turbocharged variant of the touring car: enough torque to be traction-limited."""
+    return car.with_params(engine_torque_table=tuple(1.9 * t for t in car.engine_torque_table))
+
+
+# effect -> (draw the hidden parameters from rng, key checked against the fit, vehicle, track)
+CASES = {
+    "none": (lambda rng: {}, None),
+    "downforce": (lambda rng: {"cl_a_m2": rng.uniform(0.8, 2.0)}, "cl_a_m2"),
+    "cornering_drag": (lambda rng: {"cornering_stiffness_n_per_rad": rng.uniform(6e4, 1.5e5)},
+                       "cornering_stiffness_n_per_rad"),
+    "grade": (lambda rng: {"elevation_scale": 1.0, "_amplitude_m": rng.uniform(8.0, 18.0)}, "elevation_scale"),
+    "traction_limit": (lambda rng: {"cg_height_m": rng.uniform(0.45, 0.8)}, "cg_height_m"),
+    "rotating_inertia": (lambda rng: {"engine_inertia_kg_m2": rng.uniform(0.15, 0.4), "wheel_inertia_kg_m2": 0.0},
+                         "engine_inertia_kg_m2"),
+    "wind": (lambda rng: {"speed_m_s": rng.uniform(5.0, 10.0), "direction_deg": rng.uniform(-180.0, 180.0)},
+             "speed_m_s"),
+    "shift_time": (lambda rng: {"shift_time_s": rng.uniform(0.2, 0.45)}, "shift_time_s"),
+    "power_loss": (lambda rng: {"torque_scale": rng.uniform(0.82, 0.92)}, "torque_scale"),
+}
+
+
+def draw(effect):
+    rng = np.random.default_rng([RNG_SEED, list(CASES).index(effect)])
+    hidden = CASES[effect][0](rng)
+    seed = int(rng.integers(0, 2**31))
+    return hidden, seed
+
+
+@pytest.fixture(scope="module")
+def base_car():
+    return load_vehicle(EXAMPLE_VEHICLE)
+
+
+@pytest.mark.parametrize("effect", list(CASES))
+def test_hidden_effect_is_found(effect, base_car, tmp_path):
+    hidden, seed = draw(effect)
+    circuit = diagnosis_circuit()
+    car = powerful(base_car) if effect == "traction_limit" else base_car
+    driven_on = circuit
+    if effect == "grade":
+        driven_on = hilly(circuit, hidden.pop("_amplitude_m"))
+    truth = car.with_params(effects={effect: hidden}) if hidden else car
+    session = synthesize(driven_on, truth, laps=3, seed=seed)
+    log_path = write_synthetic_log(tmp_path / f"{effect}.csv", session)
+    laps = split_laps(read_log(log_path))
+    assert len(laps) == 3
+
+    # The diagnosis knows the circuit's layout but not its elevation: that comes from the log.
+    track = track_with_log_elevation(circuit, min(laps, key=lambda lap: lap.lap_time))
+    result = diagnose(track, car, laps, variant_fmu=tmp_path / "variant.fmu")
+    summary = result.to_json()
+    print(f"\n{effect}: hidden {hidden} seed {seed} -> cause {summary['cause']} value {summary['value']} "
+          f"+- {summary['uncertainty']}, FMU RMSE {summary['rmse_before_kmh']:.3f} -> {summary['rmse_after_kmh']:.3f} "
+          f"km/h, lap time error {summary['lap_time_error_before_pct']:+.3f} -> "
+          f"{summary['lap_time_error_after_pct']:+.3f} %, noise floor {summary['noise_floor_kmh']:.3f}")
+
+    if effect == "none":
+        assert summary["cause"] == "none"
+        return
+    assert summary["cause"] == effect
+    key = CASES[effect][1]
+    assert summary["parameter"] == f"{effect}.{key}"
+    assert summary["value"] == pytest.approx(hidden[key], rel=0.25)
+    gain = 1.0 - summary["rmse_after_kmh"] / summary["rmse_before_kmh"]
+    assert gain >= 0.5
+    assert result.variant_fmu is not None and result.variant_fmu.is_file()
+
+
+def test_diagnose_cli_end_to_end(tmp_path, capsys):
+    from lapsim.track import EXAMPLE_TRACK
+
+    log = tmp_path / "winged.csv"
+    assert main(["synth", "--track", str(EXAMPLE_TRACK), "--vehicle", str(EXAMPLE_VEHICLE), "--laps", "2",
+                 "--seed", "4", "--effect", "downforce.cl_a_m2=1.4", "--out", str(log)]) == 0
+    diag = tmp_path / "diag.json"
+    report = tmp_path / "diag.html"
+    assert main(["diagnose", "--log", str(log), "--vehicle", str(EXAMPLE_VEHICLE), "--track", str(EXAMPLE_TRACK),
+                 "--json", str(diag), "--report", str(report), "--quiet"]) == 0
+    summary = json.loads(diag.read_text())
+    for key in ("cause", "parameter", "value", "uncertainty", "rmse_before_kmh", "rmse_after_kmh",
+                "lap_time_error_before_pct", "lap_time_error_after_pct", "candidates"):
+        assert key in summary
+    assert summary["cause"] == "downforce"
+    assert [c["holdout_rmse_kmh"] for c in summary["candidates"]] == sorted(c["holdout_rmse_kmh"] for c in summary["candidates"])
+    fitted = load_vehicle(summary["vehicle_file"])
+    assert fitted.effects["downforce"]["cl_a_m2"] == pytest.approx(summary["value"])
+    assert report.read_text().count("data:image/png;base64") >= 2
+    assert tmp_path.joinpath("diag.fmu").is_file()
+
+
+def test_diagnose_cli_bad_input(tmp_path, capsys):
+    garbage = tmp_path / "garbage.csv"
+    garbage.write_text("this is not a log\n1,2,3\n")
+    assert main(["diagnose", "--log", str(garbage), "--vehicle", str(EXAMPLE_VEHICLE), "--json",
+                 str(tmp_path / "d.json")]) == 2
+    assert main(["diagnose", "--log", str(tmp_path / "missing.csv"), "--vehicle", str(EXAMPLE_VEHICLE),
+                 "--json", str(tmp_path / "d.json")]) == 2
+    assert not (tmp_path / "d.json").exists()
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 2 and all(line.startswith("lapsim diagnose: error:") for line in lines)
