@@ -216,9 +216,9 @@ def _cmd_diagnose(args) -> int:
     from .track import load_track
     from .vehicle import load_vehicle, save_vehicle
 
-    outputs = [Path(p).resolve() for p in (args.json, args.report, args.out, args.fmu_out) if p]
+    outputs = [Path(p).resolve() for p in (args.json, args.report, args.out, args.fmu_out, args.figure) if p]
     if len(set(outputs)) < len(outputs):
-        raise LapsimError("--json, --report, --out and --fmu-out must be different files")
+        raise LapsimError("--json, --report, --out, --fmu-out and --figure must be different files")
     vehicle = load_vehicle(args.vehicle)
     laps = split_laps(read_log(args.log))
     if not laps:
@@ -244,6 +244,11 @@ def _cmd_diagnose(args) -> int:
     atomic_write_text(json_path, json_module.dumps(summary, indent=2, default=float))
     if page is not None:
         atomic_write_text(args.report, page)
+    if args.figure:
+        from .diagnose import candidates_figure
+        from .report import save_figure
+
+        save_figure(candidates_figure(result), args.figure)
     for key in ("cause", "parameter", "value", "uncertainty", "rmse_before_kmh", "rmse_after_kmh",
                 "lap_time_error_before_pct", "lap_time_error_after_pct"):
         value = summary[key]
@@ -493,6 +498,7 @@ def build_parser() -> argparse.ArgumentParser:
     diag.add_argument("--fmu-out", default=None, help="FMU variant with the fitted effect (default: next to --json)")
     diag.add_argument("--gps-smoothing", type=float, default=None, help="GPS line smoothing, m RMS (track from the log)")
     diag.add_argument("--no-fmu-check", action="store_true", help="skip the FMU driver lap before/after")
+    diag.add_argument("--figure", default=None, help="write the candidates figure as PNG")
     diag.add_argument("--quiet", action="store_true", help="no progress messages")
     diag.set_defaults(run=_cmd_diagnose)
 
