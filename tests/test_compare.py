@@ -28,8 +28,8 @@ from lapsim.errors import LapsimError
 from lapsim.laps import Lap
 from lapsim.logdata import write_aim_csv
 from lapsim.qss import LapResult, qss_batch, solve_qss
-from lapsim.track import EXAMPLE_TRACK, load_track
-from lapsim.vehicle import EXAMPLE_VEHICLE, load_vehicle
+from lapsim.track import EXAMPLE_TRACK
+from lapsim.vehicle import EXAMPLE_VEHICLE
 
 FUJI_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "aim_sfj_fuji"
 FUJI = FUJI_DIR / "fuji_sfj_lap_1m57_476.csv"
@@ -39,16 +39,6 @@ EARTH_R = 6378137.0
 
 
 # ============================================================================ fixtures / helpers
-@pytest.fixture(scope="module")
-def track():
-    return load_track(EXAMPLE_TRACK)
-
-
-@pytest.fixture(scope="module")
-def car():
-    return load_vehicle(EXAMPLE_VEHICLE)
-
-
 @pytest.fixture(scope="module")
 def base(track, car):
     return solve_qss(track, car)

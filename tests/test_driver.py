@@ -6,20 +6,9 @@ import pytest
 from lapsim.driver import braking_curve, drive_lap, select_gear
 from lapsim.errors import LapsimError
 from lapsim.qss import solve_qss
-from lapsim.track import EXAMPLE_TRACK, Track, load_track
-from lapsim.vehicle import EXAMPLE_VEHICLE, load_vehicle
+from lapsim.track import Track
 
 COLUMNS = ["t", "s", "v", "a_x", "a_y", "gear", "engine_speed", "throttle", "brake_force"]
-
-
-@pytest.fixture(scope="module")
-def track():
-    return load_track(EXAMPLE_TRACK)
-
-
-@pytest.fixture(scope="module")
-def car():
-    return load_vehicle(EXAMPLE_VEHICLE)
 
 
 @pytest.fixture(scope="module")

@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import base64
-import math
 import re
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -28,22 +26,11 @@ from lapsim.report import (
     track_map_figure,
     write_compare_report,
 )
-from lapsim.track import EXAMPLE_TRACK, Track, load_track
-from lapsim.vehicle import EXAMPLE_VEHICLE, load_vehicle
+from lapsim.track import Track
 
 PNG = b"\x89PNG\r\n\x1a\n"
 G0 = 9.80665
 KMH = 3.6
-
-
-@pytest.fixture(scope="module")
-def track():
-    return load_track(EXAMPLE_TRACK)
-
-
-@pytest.fixture(scope="module")
-def car():
-    return load_vehicle(EXAMPLE_VEHICLE)
 
 
 @pytest.fixture(scope="module")

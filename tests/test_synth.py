@@ -7,18 +7,8 @@ from lapsim.cli import main
 from lapsim.logdata import read_log, split_laps
 from lapsim.synth import NOISELESS, SensorModel, synthesize, write_synthetic_log
 from lapsim.errors import LapsimError
-from lapsim.track import EXAMPLE_TRACK, load_track
-from lapsim.vehicle import EXAMPLE_VEHICLE, load_vehicle
-
-
-@pytest.fixture(scope="module")
-def track():
-    return load_track(EXAMPLE_TRACK)
-
-
-@pytest.fixture(scope="module")
-def car():
-    return load_vehicle(EXAMPLE_VEHICLE)
+from lapsim.track import EXAMPLE_TRACK
+from lapsim.vehicle import EXAMPLE_VEHICLE
 
 
 @pytest.fixture(scope="module")

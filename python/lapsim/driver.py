@@ -9,13 +9,17 @@ live here, outside the FMU.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 
 from .build import EXTENDED_MODEL, default_fmu_path
-from .errors import FmuError, LapsimError
+from .errors import LapsimError
 from .fmu import CarFmu, fmu_parameters
+
+if TYPE_CHECKING:
+    from .qss import LapResult
 
 CONTROL_STEP = 0.01  # s; the control loop runs at 100 Hz
 

@@ -91,6 +91,7 @@ import numpy as np
 import pandas as pd
 
 from lapsim.errors import LapsimError, TrackError, VehicleError
+from lapsim.vehicle import EFFECT_PARAMETERS  # the contract's table of effect parameters
 
 __all__ = ["LapResult", "BatchResult", "solve_qss", "qss_batch", "release_buffers",
            "EFFECT_PARAMETERS", "FLOAT_FIELDS"]
@@ -128,17 +129,6 @@ _POSITIVE = ("mass", "frontal_area", "air_density", "friction_coefficient", "whe
              "final_drive_ratio", "rev_limit", "shift_speed", "max_brake_force", "gravity")
 _NON_NEGATIVE = ("drag_coefficient", "rolling_resistance_u0", "rolling_resistance_u1")
 
-#: Effect name -> parameters (the contract's table).
-EFFECT_PARAMETERS: dict[str, tuple[str, ...]] = {
-    "downforce": ("cl_a_m2",),
-    "cornering_drag": ("cornering_stiffness_n_per_rad",),
-    "grade": ("elevation_scale",),
-    "traction_limit": ("cg_height_m",),
-    "rotating_inertia": ("engine_inertia_kg_m2", "wheel_inertia_kg_m2"),
-    "wind": ("speed_m_s", "direction_deg"),
-    "shift_time": ("shift_time_s",),
-    "power_loss": ("torque_scale",),
-}
 # Value of a parameter when its effect is on but the parameter is not given.
 _NEUTRAL = {
     "downforce.cl_a_m2": 0.0,
