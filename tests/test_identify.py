@@ -250,9 +250,22 @@ def test_coastdown_regression_recovers_cda_and_u0_over_a_hilly_road():
     assert result.values["cda_m2"].source == "log"
     assert "coast-down" in result.values["cda_m2"].note
     assert result.vehicle.rolling_resistance_u0 == pytest.approx(0.015, abs=0.003)
+    doc = result.to_dict()
+    assert doc["coastdown"]["cda_m2"] == pytest.approx(0.8, rel=0.05) and doc["coastdown"]["cda_se_m2"] > 0
+    assert doc["values"]["rolling_resistance_u0"]["source"] == "log"
     # without the grade correction the answer would be off: the hills are 3 %
     flat = identify_vehicle(data.drop(columns=["altitude"]), 1150.0, base=base)
     assert abs(flat.coast.u0 - 0.015) > abs(c.u0 - 0.015)
+
+
+def test_coastdown_in_gear_is_flagged_as_an_upper_bound():
+    from lapsim.identify_fit import GearFit, fit_coastdown, prepare_samples
+
+    s = prepare_samples(_coast_log())
+    in_gear = GearFit(True, gear=np.zeros(s.n, int), log_ratio=np.full(s.n, math.log(30.0)))
+    c = fit_coastdown(s, in_gear, gravity=G)
+    assert c.identified and c.in_gear_fraction == 1.0
+    assert any("engine braking" in n and "upper bounds" in n for n in c.notes)
 
 
 def test_coastdown_not_identifiable_from_one_short_lift():

@@ -187,6 +187,10 @@ class Identification:
         }
         out["coastdown"] = {
             "identified": c.identified, "reason": c.reason, "k2_per_m": c.k2, "k2_se": c.k2_se,
+            "cda_m2": next((d["cda_m2"] for d in self.drag_estimates if d["method"].startswith("coast")), None),
+            "cda_se_m2": next((d["cda_se_m2"] for d in self.drag_estimates if d["method"].startswith("coast")), None),
+            "upper_bound_only": next((d.get("upper_bound_only") for d in self.drag_estimates
+                                      if d["method"].startswith("coast")), None),
             "u0": c.u0, "u0_se": c.u0_se, "samples": c.n_samples, "phases": c.n_phases,
             "duration_s": c.duration_s,
             "speed_range_kmh": [3.6 * x for x in c.speed_range] if c.speed_range else None,
