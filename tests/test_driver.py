@@ -66,3 +66,14 @@ def test_a_car_that_cannot_finish_is_reported(track, car):
     hopeless = car.with_params(engine_torque_table=tuple(0.0 for _ in car.engine_torque_table))
     with pytest.raises(LapsimError, match="did not finish"):
         drive_lap(track, hopeless, v0=5.0, max_time_factor=0.5)
+
+
+def test_both_laps_give_tables_by_time_and_by_distance(track, car, fmu_lap):
+    qss = solve_qss(track, car)
+    for result in (qss, fmu_lap):
+        by_s, by_t = result.by_distance(2.0), result.by_time(0.1)
+        assert np.allclose(np.diff(by_s["s"]), 2.0) and np.allclose(np.diff(by_t["t"]), 0.1)
+        assert by_t["t"].iloc[-1] == pytest.approx(result.table["t"].iloc[-1], abs=0.1)
+        assert set(by_s["gear"]) <= set(result.table["gear"])
+        # the same lap either way: the time at a distance agrees between the two tables
+        assert np.interp(2000.0, by_t["s"], by_t["t"]) == pytest.approx(np.interp(2000.0, by_s["s"], by_s["t"]), abs=0.02)

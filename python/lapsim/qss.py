@@ -108,6 +108,31 @@ class LapResult:
     table: pd.DataFrame        # t, s, v, a_x, a_y, gear, engine_speed, throttle, brake_force (SI)
     method: str = "qss"        # "qss" | "fmu"
 
+    def by_distance(self, ds: float = 1.0) -> pd.DataFrame:
+        """The table on a uniform distance grid (the QSS table already is one)."""
+        return _resample(self.table, "s", ds)
+
+    def by_time(self, dt: float = 0.05) -> pd.DataFrame:
+        """The table on a uniform time grid (the FMU table already is one)."""
+        return _resample(self.table, "t", dt)
+
+
+def _resample(table: pd.DataFrame, key: str, step: float) -> pd.DataFrame:
+    """Linear interpolation of every column on a uniform grid of ``key``; gear is held."""
+    if not (np.isfinite(step) and step > 0):
+        raise LapsimError(f"resampling step must be > 0 (got {step!r})")
+    x = table[key].to_numpy(float)
+    grid = np.arange(x[0], x[-1] + 0.5 * step, step)
+    out = {}
+    for column in table.columns:
+        values = table[column].to_numpy(float)
+        if column == "gear":
+            out[column] = values[np.clip(np.searchsorted(x, grid, side="right") - 1, 0, x.size - 1)]
+        else:
+            out[column] = np.interp(grid, x, values)
+    out[key] = grid
+    return pd.DataFrame(out)[list(table.columns)]
+
 
 @dataclass
 class BatchResult:
