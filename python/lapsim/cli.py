@@ -315,7 +315,7 @@ def _cmd_estimate(args) -> int:
                     chunk_size=args.chunk, run_dir=run_dir, resume=args.resume, dask=args.dask,
                     progress=False if quiet else None, explore=args.doe_runs > 0,
                     doe_runs=max(args.doe_runs, 1), log=say)
-    say("train/test checks (QSS, FMU driver)")
+    say("train/test checks (QSS" + (")" if args.no_fmu else ", FMU driver)"))
     checks, notes = train_test_checks(vehicle, cal.vehicle, (track, lap), test, fmu=not args.no_fmu, ds=args.ds)
     inputs = {"log": str(args.log), "lap": lap.number, "lap_time_measured_s": lap.lap_time,
               "vehicle": str(args.vehicle), "track": track_source, "ds_m": args.ds,
@@ -521,7 +521,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="spread the chunks over a Dask cluster: tcp://host:8786, or 'local' for a LocalCluster")
     est.add_argument("--resume", action="store_true", help="continue the run in the run folder (same request)")
     est.add_argument("--run-dir", default=None, help="run folder (default: <out stem>.estimate-run next to --out)")
-    est.add_argument("--chunk", type=int, default=None, help="samples per chunk (default 2500)")
+    est.add_argument("--chunk", type=int, default=None, help="samples per chunk (default: N/2, at most 2500)")
     est.add_argument("--doe-runs", type=int, default=128, help="design-exploration runs (0: skip it)")
     est.add_argument("--test-log", default=None, help="held-out log to predict with the calibrated car")
     est.add_argument("--test-lap", default="fastest", help="lap of --test-log (default fastest)")
