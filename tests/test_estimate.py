@@ -313,11 +313,26 @@ def test_dask_local_cluster_gives_the_same_costs(objective):
     assert np.array_equal(local.rmse, spread.rmse) and np.array_equal(local.lap_time, spread.lap_time)
 
 
+def test_progress_bar_only_on_a_terminal_and_without_a_monitor_thread(capsys):
+    import threading
+
+    from lapsim.montecarlo import _progress_bar
+
+    assert _progress_bar(100, 0, None, "x") is None          # pytest's stderr is not a terminal
+    assert _progress_bar(100, 0, False, "x") is None
+    threads = threading.active_count()
+    bar = _progress_bar(100, 20, True, "Monte Carlo")
+    assert bar is not None and bar.n == 20
+    assert threading.active_count() == threads                # qss_batch may still fork
+    bar.update(80)
+    bar.close()
+
+
 # ============================================================================ command line
 def test_cli_calibrates_predicts_the_held_out_session_and_resumes(tmp_path, synthetic, capsys):
     out, js, report = tmp_path / "cal.toml", tmp_path / "est.json", tmp_path / "est.html"
     base = ["estimate", "--log", synthetic["log"], "--vehicle", synthetic["start_path"], "--track", EXAMPLE_TRACK,
-            "--params", "Cd,eta,mu", "--samples", 800, "--seed", 7, "--chunk", 200, "--doe-runs", 40,
+            "--params", "Cd,eta,mu", "--samples", 800, "--seed", 7, "--chunk", 200, "--doe-design", "factorial",
             "--out", out, "--json", js, "--quiet"]
     code, stdout, err = run_cli(base + ["--test-log", synthetic["test_log"], "--report", report], capsys)
     assert code == 0, err
@@ -337,6 +352,7 @@ def test_cli_calibrates_predicts_the_held_out_session_and_resumes(tmp_path, synt
         assert abs(checks[label]["fmu_after"]["lap_time_error_pct"]) < 1.0
     assert doc["cost"]["initial_rmse_kmh"] > doc["cost"]["calibrated_rmse_kmh"]
     assert doc["inputs"]["test_log"] == str(synthetic["test_log"])
+    assert doc["design_exploration"]["design"] == "factorial" and doc["design_exploration"]["runs"] == 32
     text = report.read_text()
     assert text.count("data:image/png;base64,") >= 4     # Fig. 6 cloud, Pareto, (trade-off), speed trace
     assert "Fig. 6" in text and "Fig. 5" in text

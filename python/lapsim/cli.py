@@ -313,7 +313,7 @@ def _cmd_estimate(args) -> int:
     say = (lambda msg: None) if quiet else (lambda msg: print(f"lapsim estimate: {msg}", file=sys.stderr))
     cal = calibrate(track, vehicle, lap, params=params, ranges=ranges, samples=args.samples, seed=args.seed,
                     chunk_size=args.chunk, run_dir=run_dir, resume=args.resume, dask=args.dask,
-                    progress=False if quiet else None, explore=args.doe_runs > 0,
+                    progress=False if quiet else None, explore=args.doe_runs > 0, doe_design=args.doe_design,
                     doe_runs=max(args.doe_runs, 1), log=say)
     say("train/test checks (QSS" + (")" if args.no_fmu else ", FMU driver)"))
     checks, notes = train_test_checks(vehicle, cal.vehicle, (track, lap), test, fmu=not args.no_fmu, ds=args.ds)
@@ -523,6 +523,8 @@ def build_parser() -> argparse.ArgumentParser:
     est.add_argument("--run-dir", default=None, help="run folder (default: <out stem>.estimate-run next to --out)")
     est.add_argument("--chunk", type=int, default=None, help="samples per chunk (default: N/2, at most 2500)")
     est.add_argument("--doe-runs", type=int, default=128, help="design-exploration runs (0: skip it)")
+    est.add_argument("--doe-design", default="olhs", choices=["olhs", "factorial"],
+                     help="design exploration: space-filling OLHS of --doe-runs runs, or the two-level full factorial")
     est.add_argument("--test-log", default=None, help="held-out log to predict with the calibrated car")
     est.add_argument("--test-lap", default="fastest", help="lap of --test-log (default fastest)")
     est.add_argument("--test-track", default=None,

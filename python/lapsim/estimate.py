@@ -430,7 +430,7 @@ def tradeoffs(names: Sequence[str], values: Mapping[str, float], unc: Uncertaint
                 "flat_direction_sd_pct": 100.0 * sd_flat,
                 "message": (f"{names[i]} and {names[j]} trade against each other (correlation {rho:+.2f}): "
                             f"not identifiable individually from this lap; the data pin down "
-                            f"{name} = {value:.4g} +- {value * sd_log:.2g} ({100 * sd_log:.1f} %)"),
+                            f"{name} = {value:.4g} +- {value * sd_log:.2g} ({100 * sd_log:.2g} %)"),
             })
             flagged.add(frozenset((i, j)))
     # larger valleys: a small eigenvalue of the correlation matrix

@@ -471,7 +471,16 @@ def _run_dask(objective, names, design, bounds, todo, dask, store, fp) -> None:
             fut = client.submit(_dask_task, remote, names, design[a:b], key=f"lapsim-mc-{fp[:12]}-{k}")
             futures[fut] = k
         for fut in as_completed(list(futures)):
-            r, t = fut.result()
+            try:
+                r, t = fut.result()
+            except EstimationError:
+                raise
+            except Exception as exc:
+                if type(exc).__module__.startswith("lapsim") or isinstance(exc, (ArithmeticError, AssertionError)):
+                    raise      # lapsim's own errors (one line) and bugs keep their type
+                # the cluster's trouble: a worker without lapsim, a killed worker, a lost connection
+                raise EstimationError(f"--dask: chunk {futures[fut]} failed on the cluster: "
+                                      f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
             store(futures[fut], r, t)
     finally:
         if owned is not None:
