@@ -235,6 +235,30 @@ def _numeric(value) -> np.ndarray | None:
     return array.reshape(-1)
 
 
+def _as_mx(value, shape) -> ca.MX:
+    if isinstance(value, ca.MX):
+        return value
+    return ca.MX(ca.DM(np.array(value, dtype=float).reshape(shape)))
+
+
+def _resolve_nested(symbols, values, top_symbols, top_values, model_name):
+    """Component parameters in terms of the top-level ones: substitute until none is left.
+
+    Each is a literal or an expression of other parameters (``body.m = mass``); a chain
+    resolves in as many rounds as it is long, a cycle never does.
+    """
+    if not symbols:
+        return [], []
+    expressions = [_as_mx(v, s.shape) for s, v in zip(symbols, values)]
+    nested = ca.vertcat(*symbols)
+    for _ in range(len(symbols) + 1):
+        expressions = ca.substitute(expressions, symbols + top_symbols, expressions + top_values)
+        if not any(ca.depends_on(e, nested) for e in expressions):
+            return list(symbols), expressions
+    cyclic = ", ".join(s.name() for s, e in zip(symbols, expressions) if ca.depends_on(e, nested))
+    raise BuildError(f"{model_name}: parameters bound to each other in a cycle: {cyclic}")
+
+
 def _to_flat_model(model, model_name: str, descriptions, experiment) -> FlatModel:
     # Top-level parameters (no dot) stay tunable and are scalarized; every component
     # parameter is bound to an expression of those, or to a literal, and is substituted.
@@ -262,28 +286,9 @@ def _to_flat_model(model, model_name: str, descriptions, experiment) -> FlatMode
             nested_symbols.append(variable.symbol)
             nested_values.append(variable.value)
 
-    # Resolve nested parameter values: each is a literal or an expression of other parameters.
-    resolved = {}
-    pending = list(zip(nested_symbols, nested_values))
-    for _ in range(len(pending) + 1):
-        still = []
-        for symbol, value in pending:
-            expr = ca.MX(ca.DM(np.array(value, dtype=float).reshape(symbol.shape))) if _numeric(value) is not None and not isinstance(value, ca.MX) else ca.MX(value)
-            expr = ca.substitute([expr], top_symbols + list(resolved), top_values + list(resolved.values()))[0]
-            free = [s.name() for s in ca.symvar(expr)]
-            if any(f in {p.name() for p, _ in pending} for f in free):
-                still.append((symbol, value))
-                continue
-            resolved[symbol] = ca.reshape(expr, symbol.shape) if expr.numel() == symbol.numel() else expr
-        if not still:
-            break
-        if len(still) == len(pending):
-            names = ", ".join(s.name() for s, _ in still)
-            raise BuildError(f"{model_name}: parameters bound to each other in a cycle: {names}")
-        pending = still
-    # Dictionary keys of MX are compared by identity, which is what we want here.
-    substitute_from = top_symbols + list(resolved)
-    substitute_to = top_values + list(resolved.values())
+    nested_from, nested_to = _resolve_nested(nested_symbols, nested_values, top_symbols, top_values, model_name)
+    substitute_from = top_symbols + nested_from
+    substitute_to = top_values + nested_to
 
     def bind(expressions):
         return ca.substitute(list(expressions), substitute_from, substitute_to)
