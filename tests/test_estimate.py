@@ -15,12 +15,11 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from lapsim.cli import main
-from lapsim.doe import coded_design, effects_from_runs, explore
-from lapsim.errors import EstimationError, LapsimError
+from lapsim.doe import coded_design, explore
+from lapsim.errors import EstimationError
 from lapsim.estimate import (DEFAULT_PARAMS, LITERATURE_RANGES, Objective, Uncertainty, calibrate,
                              canonical_name, check_param_names, correlation_length, parse_range,
                              resolve_ranges, result_json, tradeoffs)
@@ -311,6 +310,14 @@ def test_dask_local_cluster_gives_the_same_costs(objective):
     spread = run_monte_carlo(objective, ranges, 300, seed=4, chunk_size=100, dask="local")
     assert spread.chunks_computed == 3
     assert np.array_equal(local.rmse, spread.rmse) and np.array_equal(local.lap_time, spread.lap_time)
+    # a scheduler address (here a cluster of this process's threads on the loopback)
+    import distributed
+
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None,
+                                  protocol="tcp", host="127.0.0.1") as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        remote = run_monte_carlo(objective, ranges, 300, seed=4, chunk_size=100, dask=cluster.scheduler_address)
+    assert np.array_equal(local.rmse, remote.rmse)
 
 
 def test_progress_bar_only_on_a_terminal_and_without_a_monitor_thread(capsys):

@@ -37,7 +37,6 @@ of the total importance is below ``keep_share`` (default 10 %) are dropped, the 
 from __future__ import annotations
 
 import itertools
-import math
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 

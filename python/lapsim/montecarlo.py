@@ -85,7 +85,6 @@ CHUNK_PATTERN = "chunk_{:05d}.npz"
 def olhs_design(ranges: Mapping[str, tuple[float, float]], n: int, seed: int | np.random.SeedSequence = 0
                 ) -> np.ndarray:
     """(n, d) optimized Latin Hypercube over ``ranges`` (name -> (lo, hi)), in parameter units."""
-    from scipy.stats import qmc
 
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise EstimationError(f"the number of samples must be a whole number >= 1 (got {n!r})")
@@ -352,13 +351,14 @@ def _progress_bar(total: int, initial: int, progress: bool | None, desc: str):
 
 
 def _dask_client(dask):
-    """(client, owned): a distributed.Client for 'local', an address, or a given Client."""
+    """(client, owned): a distributed.Client for 'local', an address, or a given Client; ``owned`` is
+    the LocalCluster we started, True for a client we opened to an address, False for the caller's."""
     try:
         import distributed
     except ImportError:
         raise EstimationError("--dask needs dask.distributed: pip install 'dask[distributed]'") from None
     if isinstance(dask, distributed.Client):
-        return dask, None
+        return dask, False
     if not isinstance(dask, str) or not dask.strip():
         raise EstimationError(f"--dask must be 'local' or a scheduler address like tcp://host:8786 (got {dask!r})")
     import logging
@@ -377,7 +377,7 @@ def _dask_client(dask):
         client = distributed.Client(address, timeout="5s")
     except (OSError, TimeoutError, ValueError) as exc:
         raise EstimationError(f"--dask: cannot reach the Dask scheduler at {address} ({exc})") from None
-    return client, None
+    return client, True
 
 
 def run_monte_carlo(objective, ranges: Mapping[str, tuple[float, float]], n: int, *, seed: int = 0,
@@ -483,8 +483,9 @@ def _run_dask(objective, names, design, bounds, todo, dask, store, fp) -> None:
                                       f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
             store(futures[fut], r, t)
     finally:
-        if owned is not None:
+        if owned is not False:
             client.close()
+        if owned not in (True, False):
             owned.close()
 
 
