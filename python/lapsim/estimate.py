@@ -402,8 +402,13 @@ def tradeoffs(names: Sequence[str], values: Mapping[str, float], unc: Uncertaint
     p = len(names)
     x = np.array([values[k] for k in names])
     flagged: set[frozenset] = set()
-    for i in range(p):
-        for j in range(i + 1, p):
+
+    def order(k):   # the combination reads the same whatever the order of --params: Cd before eta
+        return (DOE_FACTORS.index(names[k]) if names[k] in DOE_FACTORS else len(DOE_FACTORS), names[k])
+
+    for i0 in range(p):
+        for j0 in range(i0 + 1, p):
+            i, j = sorted((i0, j0), key=order)
             rho = unc.corr[i, j]
             if not (np.isfinite(rho) and abs(rho) > limit) or x[i] <= 0 or x[j] <= 0:
                 continue
@@ -411,12 +416,17 @@ def tradeoffs(names: Sequence[str], values: Mapping[str, float], unc: Uncertaint
             info = np.linalg.inv(block)
             evals, evecs = np.linalg.eigh(info)
             d = evecs[:, 0]                                   # flat direction (least information)
-            exponent = _snap(-d[0] / d[1]) if abs(d[1]) > 1e-12 else 0.0
-            pair, exps = [names[i], names[j]], [1.0, exponent]
-            if exponent == 0.0 or abs(exponent) > 20:
+            c = np.zeros(p)                                   # identified: orthogonal to d
+            if abs(d[1]) <= 0.05 * abs(d[0]):                 # the valley runs along a alone: b is known
+                pair, exps = [names[j]], [1.0]
+                c[j] = 1.0
+            elif abs(d[0]) <= 0.05 * abs(d[1]):               # ... along b alone: a is known
                 pair, exps = [names[i]], [1.0]
-            c = np.zeros(p)
-            c[i], c[j] = 1.0, exponent
+                c[i] = 1.0
+            else:
+                exponent = _snap(-d[0] / d[1])
+                pair, exps = [names[i], names[j]], [1.0, exponent]
+                c[i], c[j] = 1.0, exponent
             value = float(np.exp(c @ np.log(np.where(x > 0, x, np.nan))))
             sd_log = float(np.sqrt(c @ unc.cov_log @ c))
             sd_flat = float(1.0 / np.sqrt(evals[0])) if evals[0] > 0 else math.inf
