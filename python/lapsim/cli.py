@@ -14,6 +14,32 @@ import warnings
 from .errors import LapsimError
 
 
+def _write_outputs(outputs) -> None:
+    """Write every (path, str or bytes) atomically; on a failure remove what this call wrote,
+    so a run leaves all of its files or none."""
+    from pathlib import Path
+
+    from ._io import atomic_write_bytes, atomic_write_text
+
+    written = []
+    for path, content in outputs:
+        if path is None or content is None:
+            continue
+        try:
+            (atomic_write_text if isinstance(content, str) else atomic_write_bytes)(path, content)
+        except OSError as error:
+            for done in written:
+                done.unlink(missing_ok=True)
+            raise LapsimError(f"cannot write {path}: {error.strerror or error}") from None
+        written.append(Path(path))
+
+
+def _vehicle_text(vehicle) -> str:
+    from .vehicle import dumps_toml, vehicle_to_dict
+
+    return dumps_toml(vehicle_to_dict(vehicle))
+
+
 def _cmd_build_fmu(args) -> int:
     from .build import VARIANTS, main_build
 
@@ -50,7 +76,6 @@ def _cmd_compare(args) -> int:
     import math
     from pathlib import Path
 
-    from ._io import atomic_write_bytes, atomic_write_text
     from .compare import compare_lap
     from .logdata import read_log, select_lap, track_from_log
     from .report import compare_report_html, data_credit, figure_png, speed_trace_figure
@@ -113,26 +138,13 @@ def _cmd_compare(args) -> int:
     json_text = json.dumps(metrics, indent=2) + "\n" if args.json else None
     png = figure_png(speed_trace_figure(comparison)) if args.speed_plot else None
 
-    written = []
-    try:
-        for path, content in ((args.report, report_text), (args.json, json_text), (args.speed_plot, png)):
-            if content is not None:
-                if isinstance(content, str):
-                    atomic_write_text(path, content)
-                else:
-                    atomic_write_bytes(path, content)
-                written.append(Path(path))
-    except OSError as error:
-        for done in written:  # all or nothing
-            done.unlink(missing_ok=True)
-        raise LapsimError(f"cannot write {path}: {error.strerror or error}") from None
+    _write_outputs([(args.report, report_text), (args.json, json_text), (args.speed_plot, png)])
     for key in ("lap_time_measured_s", "lap_time_simulated_s", "lap_time_error_pct", "speed_rmse_kmh"):
         print(f"{key}: {metrics[key]:.3f}")
     return 0
 
 
 def _cmd_lap(args) -> int:
-    from ._io import atomic_write_text
     from .track import load_track
     from .vehicle import load_vehicle
 
@@ -147,13 +159,13 @@ def _cmd_lap(args) -> int:
         from .fmu import CarFmu
 
         result = drive_lap(track, vehicle, CarFmu(args.fmu) if args.fmu else None)
-    if args.out:
-        atomic_write_text(args.out, result.table.to_csv(index=False))
+    plot = None
     if args.plot:
         from .plotting import lap_figure
-        from .report import save_figure
+        from .report import figure_png
 
-        save_figure(lap_figure([result], f"{vehicle.name} on {track.name or args.track}"), args.plot)
+        plot = figure_png(lap_figure([result], f"{vehicle.name} on {track.name or args.track}"))
+    _write_outputs([(args.out, result.table.to_csv(index=False) if args.out else None), (args.plot, plot)])
     table = result.table
     summary = {
         "lap_time_s": result.lap_time,
@@ -210,11 +222,10 @@ def _cmd_diagnose(args) -> int:
     import sys as _sys
     from pathlib import Path
 
-    from ._io import atomic_write_text
     from .diagnose import _on_grid, diagnose, diagnosis_html, track_with_log_elevation
     from .logdata import read_log, split_laps, track_from_log
     from .track import load_track
-    from .vehicle import load_vehicle, save_vehicle
+    from .vehicle import load_vehicle
 
     outputs = [Path(p).resolve() for p in (args.json, args.report, args.out, args.fmu_out, args.figure) if p]
     if len(set(outputs)) < len(outputs):
@@ -240,15 +251,15 @@ def _cmd_diagnose(args) -> int:
     summary["vehicle_file"] = str(vehicle_out)
     page = diagnosis_html(result, track, _on_grid([fastest], track)[0], f"Diagnosis: {Path(args.log).name}") \
         if args.report else None
-    save_vehicle(result.extended_vehicle, vehicle_out)
-    atomic_write_text(json_path, json_module.dumps(summary, indent=2, default=float))
-    if page is not None:
-        atomic_write_text(args.report, page)
+    figure = None
     if args.figure:
         from .diagnose import candidates_figure
-        from .report import save_figure
+        from .report import figure_png
 
-        save_figure(candidates_figure(result), args.figure)
+        figure = figure_png(candidates_figure(result))
+    _write_outputs([(vehicle_out, _vehicle_text(result.extended_vehicle)),
+                    (json_path, json_module.dumps(summary, indent=2, default=float)),
+                    (args.report, page), (args.figure, figure)])
     for key in ("cause", "parameter", "value", "uncertainty", "rmse_before_kmh", "rmse_after_kmh",
                 "lap_time_error_before_pct", "lap_time_error_after_pct"):
         value = summary[key]
@@ -260,7 +271,6 @@ def _cmd_estimate(args) -> int:
     import math
     from pathlib import Path
 
-    from ._io import atomic_write_text
     from .compare import compare_lap
     from .estimate import calibrate, parse_range, report_html, result_json, train_test_checks
     from .logdata import read_log, select_lap, track_from_log
@@ -342,16 +352,7 @@ def _cmd_estimate(args) -> int:
                                   parameters={**inputs, "parameters": ", ".join(cal.names),
                                               "samples": args.samples, "seed": args.seed,
                                               "run folder": str(run_dir)})
-    written = []
-    try:
-        for path, content in ((args.out, toml_text), (args.json, json_text), (args.report, report_text)):
-            if content is not None:
-                atomic_write_text(path, content)
-                written.append(Path(path))
-    except OSError as error:
-        for done in written:  # all or nothing
-            done.unlink(missing_ok=True)
-        raise LapsimError(f"cannot write {path}: {error.strerror or error}") from None
+    _write_outputs([(args.out, toml_text), (args.json, json_text), (args.report, report_text)])
 
     for k, e in doc["estimates"].items():
         flag = "" if e["identifiable"] else "  (not identifiable individually)"
@@ -378,11 +379,9 @@ def _cmd_identify(args) -> int:
     import math
     from pathlib import Path
 
-    from ._io import atomic_write_text
     from .identify import identify_log
     from .identify_report import identification_report_html
     from .report import data_credit
-    from .vehicle import save_vehicle
 
     lap_arg = args.lap.strip().lower()
     if lap_arg in ("all", "fastest"):
@@ -406,18 +405,7 @@ def _cmd_identify(args) -> int:
     report_text = (identification_report_html(result, credit=data_credit(args.log), parameters=parameters)
                    if args.report else None)
     json_text = json.dumps(result.to_dict(), indent=2) + "\n" if args.json else None
-    written = []
-    try:
-        save_vehicle(result.vehicle, args.out)
-        written.append(Path(args.out))
-        for path, content in ((args.report, report_text), (args.json, json_text)):
-            if content is not None:
-                atomic_write_text(path, content)
-                written.append(Path(path))
-    except OSError as error:
-        for done in written:  # all or nothing
-            done.unlink(missing_ok=True)
-        raise LapsimError(f"cannot write {error.filename or args.out}: {error.strerror or error}") from None
+    _write_outputs([(args.out, _vehicle_text(result.vehicle)), (args.report, report_text), (args.json, json_text)])
     print(f"wrote {args.out}: {result.vehicle.name}")
     for key, e in result.values.items():
         value = e.value if not isinstance(e.value, float) else f"{e.value:.5g}"
