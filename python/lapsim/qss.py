@@ -91,7 +91,7 @@ import numpy as np
 import pandas as pd
 
 from lapsim.errors import LapsimError, TrackError, VehicleError
-from lapsim.vehicle import EFFECT_PARAMETERS  # the contract's table of effect parameters
+from lapsim.vehicle import EFFECT_LIMITS, EFFECT_PARAMETERS  # one table of effects and their bounds
 
 __all__ = ["LapResult", "BatchResult", "solve_qss", "qss_batch", "release_buffers",
            "EFFECT_PARAMETERS", "FLOAT_FIELDS"]
@@ -166,15 +166,6 @@ _NEUTRAL = {
     "shift_time.shift_time_s": 0.0,
     "power_loss.torque_scale": 1.0,
 }
-_LIMITS = {  # key -> (text, test); everything must also be finite
-    "cornering_drag.cornering_stiffness_n_per_rad": ("> 0", lambda x: x > 0),
-    "traction_limit.cg_height_m": ("> 0", lambda x: x > 0),
-    "rotating_inertia.engine_inertia_kg_m2": (">= 0", lambda x: x >= 0),
-    "rotating_inertia.wheel_inertia_kg_m2": (">= 0", lambda x: x >= 0),
-    "shift_time.shift_time_s": (">= 0", lambda x: x >= 0),
-    "power_loss.torque_scale": ("> 0", lambda x: x > 0),
-}
-
 _TABLE_NODES = 8192        # force-table nodes per rev-limit group
 _TABLE_GROUPS_MAX = 16     # more distinct rev limits than this: per-gear evaluation instead
 _Q_FLOOR = 1e-4            # (0.01 m/s)^2: a speed floor so that an impossible hill cannot divide by 0
@@ -266,7 +257,7 @@ def _resolve(vehicle, params: Mapping | None) -> tuple[int, dict[str, np.ndarray
         _check(values, key, ">= 0", values[key] >= 0)
     eta = values["driveline_efficiency"]
     _check(values, "driveline_efficiency", "in (0, 1]", (eta > 0) & (eta <= 1))
-    for key, (text, test) in _LIMITS.items():
+    for key, (text, test) in EFFECT_LIMITS.items():  # everything must also be finite
         if key in values:
             _check(values, key, text, test(values[key]))
     w0 = float(vehicle.engine_speed_table[0])

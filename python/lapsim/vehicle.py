@@ -50,7 +50,7 @@ EFFECT_PARAMETERS: dict[str, tuple[str, ...]] = {
     "power_loss": ("torque_scale",),
 }
 # Parameters that would make an effect meaningless (a division by zero, negative inertia...).
-_EFFECT_LIMITS = {
+EFFECT_LIMITS = {
     "cornering_drag.cornering_stiffness_n_per_rad": ("> 0", lambda x: x > 0),
     "traction_limit.cg_height_m": ("> 0", lambda x: x > 0),
     "rotating_inertia.engine_inertia_kg_m2": (">= 0", lambda x: x >= 0),
@@ -311,8 +311,8 @@ def _check_values(v: dict, where: _Where) -> None:
             if param not in params:
                 raise where.fail(key, "is missing")
             value = number(key, params[param])
-            if key in _EFFECT_LIMITS and not _EFFECT_LIMITS[key][1](value):
-                raise where.fail(key, f"must be {_EFFECT_LIMITS[key][0]} (got {value!r})")
+            if key in EFFECT_LIMITS and not EFFECT_LIMITS[key][1](value):
+                raise where.fail(key, f"must be {EFFECT_LIMITS[key][0]} (got {value!r})")
         if effect == "traction_limit" and chassis is None:
             raise where.fail(effect, "needs a [chassis] section (wheelbase and weight distribution)")
 
