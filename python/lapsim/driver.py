@@ -2,8 +2,9 @@
 
 The driver is the seed paper's: wide-open throttle until it must brake, braking that
 follows the friction-circle braking curve to reach each apex at its limit speed, and
-gear changes at the vehicle's shift speed. Discrete decisions (gear, throttle, brake)
-live here, outside the FMU.
+upshifts at the vehicle's shift speed (the gear rule is the quasi-steady solver's, so the
+two solvers drive the same lap). Discrete decisions (gear, throttle, brake) live here,
+outside the FMU.
 """
 
 from __future__ import annotations
