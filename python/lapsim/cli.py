@@ -40,6 +40,46 @@ def _vehicle_text(vehicle) -> str:
     return dumps_toml(vehicle_to_dict(vehicle))
 
 
+def _lap_choice(text: str, option: str = "--lap", *, allow_all: bool = False):
+    """'fastest' (or 'all' where allowed) or a lap number, from a command-line value."""
+    value = text.strip().lower()
+    words = ("fastest", "all") if allow_all else ("fastest",)
+    if value in words:
+        return value
+    try:
+        return int(value)
+    except ValueError:
+        allowed = "'fastest', 'all'" if allow_all else "'fastest'"
+        raise LapsimError(f"{option} must be {allowed} or a lap number (got {text!r})") from None
+
+
+def _check_distinct_outputs(**paths) -> None:
+    """Refuse two output options naming the same file (given as option_name=path)."""
+    from pathlib import Path
+
+    given = {name: Path(p).resolve() for name, p in paths.items() if p}
+    if len(set(given.values())) < len(given):
+        names = ["--" + name.replace("_", "-") for name in paths]
+        raise LapsimError(f"{', '.join(names[:-1])} and {names[-1]} must be different files")
+
+
+def _check_ds(ds: float) -> None:
+    import math
+
+    if not (math.isfinite(ds) and ds > 0):
+        raise LapsimError(f"--ds must be a positive number of metres (got {ds})")
+
+
+def _track_for(args, lap):
+    """The circuit for a lap: --track resampled to --ds, else built from the log's GPS."""
+    from .logdata import track_from_log
+    from .track import load_track
+
+    if args.track:
+        return load_track(args.track).resampled(args.ds), str(args.track)
+    return track_from_log(lap, ds=args.ds), "from the log (GPS path of the lap)"
+
+
 def _cmd_build_fmu(args) -> int:
     from .build import VARIANTS, main_build
 
@@ -73,44 +113,27 @@ def _cmd_wot(args) -> int:
 
 
 def _cmd_compare(args) -> int:
-    import math
     from pathlib import Path
 
     from .compare import compare_lap
-    from .logdata import read_log, select_lap, track_from_log
+    from .logdata import read_log, select_lap
     from .report import compare_report_html, data_credit, figure_png, speed_trace_figure
-    from .track import load_track
     from .vehicle import load_vehicle
 
-    if not (math.isfinite(args.ds) and args.ds > 0):
-        raise LapsimError(f"--ds must be a positive number of metres (got {args.ds})")
-    lap_arg = args.lap.strip().lower()
-    if lap_arg == "fastest":
-        which = "fastest"
-    else:
-        try:
-            which = int(lap_arg)
-        except ValueError:
-            raise LapsimError(f"--lap must be 'fastest' or a lap number (got {args.lap!r})") from None
+    _check_ds(args.ds)
+    which = _lap_choice(args.lap)
     try:
         sectors = ([float(b) for b in args.sectors.split(",") if b.strip()] if "," in args.sectors
                    else int(args.sectors))
     except ValueError:
         raise LapsimError(f"--sectors must be a count or comma-separated boundaries in m "
                           f"(got {args.sectors!r})") from None
-    outputs = [Path(p).resolve() for p in (args.report, args.json, args.speed_plot) if p]
-    if len(set(outputs)) < len(outputs):
-        raise LapsimError("--report, --json and --speed-plot must be different files")
+    _check_distinct_outputs(report=args.report, json=args.json, speed_plot=args.speed_plot)
 
     log = read_log(args.log)
     lap = select_lap(log, which)
     vehicle = load_vehicle(args.vehicle)
-    if args.track:
-        track = load_track(args.track).resampled(args.ds)
-        track_source = str(args.track)
-    else:
-        track = track_from_log(lap, ds=args.ds)
-        track_source = "from the log (GPS path of the lap)"
+    track, track_source = _track_for(args, lap)
     if args.method == "fmu":
         try:
             from .driver import drive_lap
@@ -227,9 +250,8 @@ def _cmd_diagnose(args) -> int:
     from .track import load_track
     from .vehicle import load_vehicle
 
-    outputs = [Path(p).resolve() for p in (args.json, args.report, args.out, args.fmu_out, args.figure) if p]
-    if len(set(outputs)) < len(outputs):
-        raise LapsimError("--json, --report, --out, --fmu-out and --figure must be different files")
+    _check_distinct_outputs(json=args.json, report=args.report, out=args.out, fmu_out=args.fmu_out,
+                            figure=args.figure)
     vehicle = load_vehicle(args.vehicle)
     laps = split_laps(read_log(args.log))
     if not laps:
@@ -268,7 +290,6 @@ def _cmd_diagnose(args) -> int:
 
 
 def _cmd_estimate(args) -> int:
-    import math
     from pathlib import Path
 
     from .compare import compare_lap
@@ -278,22 +299,10 @@ def _cmd_estimate(args) -> int:
     from .track import load_track
     from .vehicle import dumps_toml, load_vehicle, vehicle_from_dict, vehicle_to_dict
 
-    def which_lap(text, option):
-        text = text.strip().lower()
-        if text == "fastest":
-            return "fastest"
-        try:
-            return int(text)
-        except ValueError:
-            raise LapsimError(f"{option} must be 'fastest' or a lap number (got {text!r})") from None
-
-    if not (math.isfinite(args.ds) and args.ds > 0):
-        raise LapsimError(f"--ds must be a positive number of metres (got {args.ds})")
+    _check_ds(args.ds)
     if args.test_track and not args.test_log:
         raise LapsimError("--test-track needs --test-log")
-    outputs = [Path(p).resolve() for p in (args.out, args.json, args.report) if p]
-    if len(set(outputs)) < len(outputs):
-        raise LapsimError("--out, --json and --report must be different files")
+    _check_distinct_outputs(out=args.out, json=args.json, report=args.report)
     ranges = dict(parse_range(item) for item in args.range or [])
     params = args.params.strip()
     params = "auto" if params.lower() == "auto" else [p for p in params.split(",") if p.strip()]
@@ -302,15 +311,12 @@ def _cmd_estimate(args) -> int:
     run_dir = Path(args.run_dir) if args.run_dir else Path(args.out).with_name(Path(args.out).stem + ".estimate-run")
 
     log = read_log(args.log)
-    lap = select_lap(log, which_lap(args.lap, "--lap"))
+    lap = select_lap(log, _lap_choice(args.lap))
     vehicle = load_vehicle(args.vehicle)
-    if args.track:
-        track, track_source = load_track(args.track).resampled(args.ds), str(args.track)
-    else:
-        track, track_source = track_from_log(lap, ds=args.ds), "from the log (GPS path of the lap)"
+    track, track_source = _track_for(args, lap)
     test = None
     if args.test_log:
-        test_lap = select_lap(read_log(args.test_log), which_lap(args.test_lap, "--test-lap"))
+        test_lap = select_lap(read_log(args.test_log), _lap_choice(args.test_lap, "--test-lap"))
         if args.test_track:
             test_track = load_track(args.test_track).resampled(args.ds)
         elif args.track:
@@ -377,25 +383,15 @@ def _cmd_estimate(args) -> int:
 
 def _cmd_identify(args) -> int:
     import math
-    from pathlib import Path
 
     from .identify import identify_log
     from .identify_report import identification_report_html
     from .report import data_credit
 
-    lap_arg = args.lap.strip().lower()
-    if lap_arg in ("all", "fastest"):
-        which = lap_arg
-    else:
-        try:
-            which = int(lap_arg)
-        except ValueError:
-            raise LapsimError(f"--lap must be 'fastest', 'all' or a lap number (got {args.lap!r})") from None
+    which = _lap_choice(args.lap, allow_all=True)
     if not math.isfinite(args.mass_kg):
         raise LapsimError(f"--mass-kg must be a finite number of kg (got {args.mass_kg})")
-    outputs = [Path(p).resolve() for p in (args.out, args.report, args.json) if p]
-    if len(set(outputs)) < len(outputs):
-        raise LapsimError("--out, --report and --json must be different files")
+    _check_distinct_outputs(out=args.out, report=args.report, json=args.json)
     result = identify_log(args.log, args.mass_kg, drive=args.drive, base=args.base, lap=which,
                           final_drive=args.final_drive)
     # everything is rendered before the first file is written: a failure writes nothing
