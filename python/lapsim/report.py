@@ -503,8 +503,8 @@ def write_compare_report(path: str | os.PathLike, comparison, lap, track=None, v
 def data_credit(log_path: str | os.PathLike) -> str | None:
     """The credit line of a data file from the ``SOURCE.md`` beside it, or None.
 
-    Takes the first heading and the ``**File:**`` and ``**Licence:**`` (or ``License``) bullets,
-    markdown removed, as one line.
+    Takes the first heading and the ``**File:**`` (or ``Files``) and ``**Licence:**`` (or
+    ``License``) bullets, markdown removed, as one line.
     """
     source_md = Path(log_path).resolve().parent / "SOURCE.md"
     try:
@@ -522,7 +522,7 @@ def data_credit(log_path: str | os.PathLike) -> str | None:
             continue
         if stripped.startswith("- "):
             current = None
-            for key in ("File", "Licence", "License"):
+            for key in ("File", "Files", "Licence", "License"):
                 tag = f"**{key}:**"
                 if stripped[2:].startswith(tag):
                     current = key
@@ -536,8 +536,9 @@ def data_credit(log_path: str | os.PathLike) -> str | None:
     if not (heading or licence):
         return None
     parts = [heading] if heading else []
-    if "File" in bullets:
-        parts.append(bullets["File"])
+    files = bullets.get("File") or bullets.get("Files")
+    if files:
+        parts.append(files)
     if licence:
         parts.append("Licence: " + licence)
     line = " ".join(p.rstrip(".") + "." for p in parts)
