@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Benchmark lapsim.qss: one lap at 1 m resolution, and batches of 1,000 / 3,000 / 10,000 laps.
+"""Benchmark lapsim.solvers.qss._solver: one lap at 1 m resolution, and batches of 1,000 / 3,000 / 10,000 laps.
 
 Uses the bundled EXAMPLE_TRACK (resampled to 1 m) and EXAMPLE_VEHICLE.  Batch samples vary
 friction_coefficient, drag_coefficient and driveline_efficiency (the paper's Monte Carlo).
@@ -23,8 +23,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "python"))
 import numpy as np  # noqa: E402
 
 from lapsim import qss  # noqa: E402
-from lapsim.track import EXAMPLE_TRACK, load_track  # noqa: E402
-from lapsim.vehicle import EXAMPLE_VEHICLE, load_vehicle  # noqa: E402
+from lapsim.model._track import EXAMPLE_TRACK, load_track  # noqa: E402
+from lapsim.model._vehicle import EXAMPLE_VEHICLE, load_vehicle  # noqa: E402
 
 EFFECTS = {
     "downforce": {"cl_a_m2": 0.8},

@@ -1,4 +1,4 @@
-"""lapsim.compare and ``lapsim compare``: simulation against measurement.
+"""lapsim.analysis._compare and ``lapsim compare``: simulation against measurement.
 
 The references are independent of the code under test: lap times straight from the two
 LapResults, RMSE sums written out by hand or computed over the logger's time samples, sector
@@ -16,8 +16,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lapsim.cli import main
-from lapsim.compare import (
+from lapsim.cli._main import main
+from lapsim.analysis._compare import (
     Comparison,
     braking_points_and_apexes,
     compare_lap,
@@ -25,11 +25,11 @@ from lapsim.compare import (
     speed_rmse_batch,
 )
 from lapsim.errors import LapsimError
-from lapsim.laps import Lap
-from lapsim.logdata import write_aim_csv
-from lapsim.qss import LapResult, qss_batch, solve_qss
-from lapsim.track import EXAMPLE_TRACK
-from lapsim.vehicle import EXAMPLE_VEHICLE
+from lapsim.logs._laps import Lap
+from lapsim.logs._read import write_aim_csv
+from lapsim.solvers.qss._solver import LapResult, qss_batch, solve_qss
+from lapsim.model._track import EXAMPLE_TRACK
+from lapsim.model._vehicle import EXAMPLE_VEHICLE
 
 FUJI_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "aim_sfj_fuji"
 FUJI = FUJI_DIR / "fuji_sfj_lap_1m57_476.csv"
@@ -334,7 +334,7 @@ def test_cli_synthetic_log_against_its_own_track(tmp_path, track, base, capsys):
 
 
 def test_cli_fmu_method_uses_driver_drive_lap(tmp_path, track, base, capsys, monkeypatch):
-    import lapsim.driver
+    import lapsim.solvers.fmu._driver
 
     calls = []
 
@@ -343,7 +343,7 @@ def test_cli_fmu_method_uses_driver_drive_lap(tmp_path, track, base, capsys, mon
         sk, tk, vk, _, _ = time_samples(base, track, rate=50.0)
         return LapResult(lap_time=base.lap_time, table=pd.DataFrame({"t": tk, "s": sk, "v": vk}), method="fmu")
 
-    monkeypatch.setattr(lapsim.driver, "drive_lap", fake_drive_lap, raising=False)
+    monkeypatch.setattr(lapsim.solvers.fmu._driver, "drive_lap", fake_drive_lap, raising=False)
     log = write_synthetic_log(tmp_path / "synthetic.csv", base, track, gps=False)
     metrics = tmp_path / "m.json"
     code, out, err = run_cli(["compare", "--log", log, "--vehicle", EXAMPLE_VEHICLE, "--track", EXAMPLE_TRACK,
@@ -356,9 +356,9 @@ def test_cli_fmu_method_uses_driver_drive_lap(tmp_path, track, base, capsys, mon
 
 
 def test_cli_fmu_method_without_drive_lap_is_a_clear_error(tmp_path, track, base, capsys, monkeypatch):
-    import lapsim.driver
+    import lapsim.solvers.fmu._driver
 
-    monkeypatch.delattr(lapsim.driver, "drive_lap", raising=False)
+    monkeypatch.delattr(lapsim.solvers.fmu._driver, "drive_lap", raising=False)
     log = write_synthetic_log(tmp_path / "synthetic.csv", base, track, gps=False)
     code, out, err = run_cli(["compare", "--log", log, "--vehicle", EXAMPLE_VEHICLE, "--track", EXAMPLE_TRACK,
                               "--method", "fmu", "--report", tmp_path / "r.html"], capsys)

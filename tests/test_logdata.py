@@ -1,4 +1,4 @@
-"""lapsim.logdata: readers, data quality, laps, distance grid, tracks, writers."""
+"""lapsim.logs._read: readers, data quality, laps, distance grid, tracks, writers."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from lapsim.errors import LapsimError, LogError
-from lapsim.logdata import (
+from lapsim.logs._read import (
     AIM_CHANNELS,
     MOTEC_CHANNELS,
     Lap,
@@ -594,7 +594,7 @@ class _FakeTrack:
 @pytest.fixture
 def fake_track_module(monkeypatch):
     calls = {}
-    mod = types.ModuleType("lapsim.track")
+    mod = types.ModuleType("lapsim.model._track")
 
     def track_from_latlon(lat, lon, altitude_m=None, *, ds=1.0, smoothing=None, name=""):
         calls.update(lat=np.asarray(lat), lon=np.asarray(lon), altitude=altitude_m, ds=ds, name=name)
@@ -602,7 +602,7 @@ def fake_track_module(monkeypatch):
 
     mod.Track = _FakeTrack
     mod.track_from_latlon = track_from_latlon
-    monkeypatch.setitem(sys.modules, "lapsim.track", mod)
+    monkeypatch.setitem(sys.modules, "lapsim.model._track", mod)
     import lapsim
     monkeypatch.setattr(lapsim, "track", mod, raising=False)
     return calls
@@ -636,9 +636,9 @@ def test_track_from_log_curvature_fallback(fake_track_module, session):
 
 def test_track_from_log_real_track_module(fuji_log):
     try:
-        from lapsim.track import track_from_latlon  # noqa: F401
+        from lapsim.model._track import track_from_latlon  # noqa: F401
     except ImportError:
-        pytest.skip("lapsim.track.track_from_latlon is not available yet")
+        pytest.skip("lapsim.model._track.track_from_latlon is not available yet")
     lap = select_lap(fuji_log)
     tr = track_from_log(lap, ds=2.0)
     assert 4400 < tr.length < 4700

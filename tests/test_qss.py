@@ -1,4 +1,4 @@
-"""lapsim.qss against independent references: closed forms, scipy solve_ivp and brentq.
+"""lapsim.solvers.qss._solver against independent references: closed forms, scipy solve_ivp and brentq.
 
 The references below re-derive the physics from the paper (Eqs. 1-11) and the textbook
 (Eqs. 4.7-4.8, 4.15, 4.17, 4.21) with their own code; they share nothing with qss but the
@@ -15,9 +15,9 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from lapsim.errors import LapsimError
-from lapsim.qss import BatchResult, LapResult, qss_batch, solve_qss
-from lapsim.track import EXAMPLE_TRACK, Track, load_track
-from lapsim.vehicle import EXAMPLE_VEHICLE, Chassis, Vehicle, load_vehicle
+from lapsim.solvers.qss._solver import BatchResult, LapResult, qss_batch, solve_qss
+from lapsim.model._track import EXAMPLE_TRACK, Track, load_track
+from lapsim.model._vehicle import EXAMPLE_VEHICLE, Chassis, Vehicle, load_vehicle
 
 RPM = 2.0 * math.pi / 60.0
 G = 9.81

@@ -1,4 +1,4 @@
-"""lapsim.report: self-contained HTML, PNG figures, the Fig. 7 style plots and the G-G envelope."""
+"""lapsim.reporting._html: self-contained HTML, PNG figures, the Fig. 7 style plots and the G-G envelope."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lapsim.compare import compare_lap
+from lapsim.analysis._compare import compare_lap
 from lapsim.errors import LapsimError
-from lapsim.laps import Lap
-from lapsim.qss import solve_qss
-from lapsim.report import (
+from lapsim.logs._laps import Lap
+from lapsim.solvers.qss._solver import solve_qss
+from lapsim.reporting._html import (
     data_credit,
     figure_png,
     full_load_force,
@@ -26,7 +26,7 @@ from lapsim.report import (
     track_map_figure,
     write_compare_report,
 )
-from lapsim.track import Track
+from lapsim.model._track import Track
 
 PNG = b"\x89PNG\r\n\x1a\n"
 G0 = 9.80665

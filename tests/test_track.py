@@ -1,4 +1,4 @@
-"""lapsim.track: arcs and straights, XY lines, GPS laps, the bundled circuit."""
+"""lapsim.model._track: arcs and straights, XY lines, GPS laps, the bundled circuit."""
 
 import math
 from pathlib import Path
@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 from lapsim.errors import TrackError
-from lapsim.track import (EXAMPLE_TRACK, Track, load_track, local_tangent_plane, track_from_latlon,
+from lapsim.model._track import (EXAMPLE_TRACK, Track, load_track, local_tangent_plane, track_from_latlon,
                           track_from_segments, track_from_xy)
 
 FUJI_LOG = Path("/work/shared/data/aim_sfj_fuji/fuji_sfj_lap_1m57_476.csv")
 
-# WGS-84, for the reference formulas below (independent of the ECEF route in lapsim.track).
+# WGS-84, for the reference formulas below (independent of the ECEF route in lapsim.model._track).
 A, F = 6378137.0, 1 / 298.257223563
 E2 = F * (2 - F)
 

@@ -1,4 +1,4 @@
-"""lapsim.vehicle: bundled files, TOML round trip, validation messages."""
+"""lapsim.model._vehicle: bundled files, TOML round trip, validation messages."""
 
 import dataclasses
 import math
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from lapsim.errors import VehicleError
-from lapsim.vehicle import (EXAMPLE_VEHICLE, Chassis, Vehicle, load_vehicle, save_vehicle,
+from lapsim.model._vehicle import (EXAMPLE_VEHICLE, Chassis, Vehicle, load_vehicle, save_vehicle,
                             vehicle_from_dict, vehicle_to_dict)
 
 DATA = Path(EXAMPLE_VEHICLE).parent

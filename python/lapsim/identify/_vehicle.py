@@ -5,7 +5,7 @@ file from a log: it fills in what the log supports and keeps the rest from a bas
 (``--base``, else the bundled touring car), and it says where every value came from
 (``"log"``, ``"base"``, ``"default"``, or ``"given"`` on the command line) and how uncertain it is.
 
-Method (the numbers are in :mod:`lapsim.identify_fit`)
+Method (the numbers are in :mod:`lapsim.identify._fits`)
 ------------------------------------------------------
 Samples: the canonical channels on a uniform time grid; longitudinal acceleration from the
 ``lon_acc`` channel (kinematic, as GPS loggers and ``lapsim synth`` log it) else the
@@ -62,7 +62,7 @@ API
 ``identify_log(path, mass, *, drive=None, base=None, lap="all", final_drive=None)``.
 ``Identification.vehicle`` is the validated Vehicle, ``.values`` maps each quantity to an
 :class:`Estimate`, ``.not_identified`` maps a quantity to the reason, ``.to_dict()`` is the JSON.
-The report is :func:`lapsim.identify_report.identification_report_html`.
+The report is :func:`lapsim.identify._report.identification_report_html`.
 """
 
 from __future__ import annotations
@@ -77,8 +77,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .errors import LapsimError, LogError
-from .identify_fit import (
+from lapsim.errors import LapsimError, LogError
+from lapsim.identify._fits import (
     RPM,
     U0_MAX_SE,
     U0_PLAUSIBLE,
@@ -95,7 +95,7 @@ from .identify_fit import (
     fit_longitudinal,
     prepare_samples,
 )
-from .vehicle import EXAMPLE_VEHICLE, MAX_GEARS, MAX_TABLE_POINTS, Vehicle, load_vehicle
+from lapsim.model._vehicle import EXAMPLE_VEHICLE, MAX_GEARS, MAX_TABLE_POINTS, Vehicle, load_vehicle
 
 __all__ = ["Estimate", "Identification", "identify_vehicle", "identify_log", "MIN_MASS_KG", "MAX_MASS_KG"]
 
@@ -231,8 +231,8 @@ def _check_mass(mass) -> float:
 
 
 def _data_frame(data) -> tuple[pd.DataFrame, str]:
-    from .laps import Lap
-    from .logdata import Log
+    from lapsim.logs._laps import Lap
+    from lapsim.logs._read import Log
 
     if isinstance(data, Log):
         return data.channels, data.name
@@ -596,7 +596,7 @@ def identify_log(path: str | os.PathLike, mass, *, drive: str | None = None,
                  base: str | os.PathLike | Vehicle | None = None, lap: Any = "all",
                  final_drive: float | None = None) -> Identification:
     """Read a log and identify the vehicle from the whole session (``lap="all"``), the fastest lap or lap N."""
-    from .logdata import read_log, select_lap
+    from lapsim.logs._read import read_log, select_lap
 
     mass = _check_mass(mass)
     base_vehicle = load_vehicle(base) if isinstance(base, (str, os.PathLike)) else base

@@ -16,7 +16,7 @@ pyplot backend is never touched and nothing opens a window.
 Simulation against measurement (paper Fig. 7 style)
 ---------------------------------------------------
 * :func:`speed_trace_figure`: speed vs distance, simulated and measured, residual panel
-  underneath (simulated - measured), braking points and apexes (:func:`lapsim.compare.
+  underneath (simulated - measured), braking points and apexes (:func:`lapsim.analysis._compare.
   braking_points_and_apexes`) marked on both traces, sector boundaries dotted.
 * :func:`track_map_figure`: the lap's path (GPS of the log projected on the tangent plane, else
   the track's x, y) coloured by the speed residual with a diverging colormap centred on 0.
@@ -41,8 +41,8 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from ._io import atomic_write_bytes, atomic_write_text
-from .errors import LapsimError
+from lapsim._io import atomic_write_bytes, atomic_write_text
+from lapsim.errors import LapsimError
 
 KMH = 3.6
 G0 = 9.80665            # m/s^2 per g (the loggers' g)
@@ -171,7 +171,7 @@ def write_html(path: str | os.PathLike, text: str) -> Path:
 
 # ============================================================================ figures
 def _markers(distance, speed):
-    from .compare import braking_points_and_apexes
+    from lapsim.analysis._compare import braking_points_and_apexes
     return braking_points_and_apexes(np.asarray(distance), np.asarray(speed))
 
 
@@ -229,7 +229,7 @@ def _path_xy(comparison, track=None):
     if "latitude" in a and "longitude" in a:
         lat, lon = a["latitude"].to_numpy(), a["longitude"].to_numpy()
         if np.isfinite(lat).all() and np.isfinite(lon).all():
-            from .track import local_tangent_plane
+            from lapsim.model._track import local_tangent_plane
             x, y = local_tangent_plane(lat, lon)
             return np.asarray(x), np.asarray(y), "logged GPS (tangent plane)"
     if track is not None and getattr(track, "x", None) is not None and getattr(track, "y", None) is not None:

@@ -96,7 +96,7 @@ import pandas as pd
 
 from lapsim._io import atomic_write_text
 from lapsim.errors import LogError
-from lapsim.laps import (  # re-exported: the contract puts them in lapsim.logdata
+from lapsim.logs._laps import (  # re-exported: the contract puts them in lapsim.logs._read
     ANGLE_CHANNELS,
     Lap,
     interp_column,

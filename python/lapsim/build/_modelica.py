@@ -1,8 +1,8 @@
 """Read the Modelica library and flatten one model with pymoca.
 
 This is the front half of the FMU build: Modelica text -> a flat implicit DAE whose only
-free parameters are the model's top-level parameters, all scalar. ``lapsim.causalize``
-turns that into explicit ODEs, ``lapsim.build`` writes the FMU.
+free parameters are the model's top-level parameters, all scalar. ``lapsim.build._causalize``
+turns that into explicit ODEs, ``lapsim.build._fmu_build`` writes the FMU.
 
 pymoca 0.12 predates casadi 3.8, so two small shims are applied while it runs: ``/``
 maps to ``MX.__truediv__`` (``__div__`` is gone) and Modelica function names with dots
@@ -21,10 +21,10 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .errors import BuildError
+from lapsim.errors import BuildError
 
 LIBRARY_NAME = "LapSim"
-MODELICA_DIR = Path(__file__).resolve().parents[2] / "modelica"
+MODELICA_DIR = Path(__file__).resolve().parents[3] / "modelica"
 
 # Constructs that pymoca or the causalization cannot carry into an FMU, with the reason.
 _UNSUPPORTED = {

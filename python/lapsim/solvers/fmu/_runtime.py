@@ -20,9 +20,9 @@ from typing import Mapping
 
 import numpy as np
 
-from .build import default_fmu_path, fmu_source_hash
-from .errors import FmuError
-from .modelica import LIBRARY_NAME, MODELICA_DIR, source_hash
+from lapsim.build._fmu_build import default_fmu_path, fmu_source_hash
+from lapsim.errors import FmuError
+from lapsim.build._modelica import LIBRARY_NAME, MODELICA_DIR, source_hash
 
 N_GEARS = 6
 N_TABLE = 16
@@ -40,7 +40,7 @@ def check_fmu_current(path: str | os.PathLike, library: Path = MODELICA_DIR / LI
 
 
 def fmu_parameters(vehicle) -> dict[str, float]:
-    """Start values that put ``vehicle`` (a lapsim.vehicle.Vehicle) into the FMU."""
+    """Start values that put ``vehicle`` (a lapsim.model._vehicle.Vehicle) into the FMU."""
     gears = list(vehicle.gear_ratios)
     if not 1 <= len(gears) <= N_GEARS:
         raise FmuError(f"the FMU takes 1..{N_GEARS} gears, vehicle has {len(gears)}")

@@ -5,7 +5,7 @@
    The driveline efficiency stays as given: it scales the thrust exactly like a wrong
    torque curve (``power_loss``), so fitting both would make that effect unfindable.
 2. Break the residual down by phase (braking, apex, traction, straight) and by place.
-3. For every candidate effect (the effect names of ``lapsim.vehicle``), fit its parameter
+3. For every candidate effect (the effect names of ``lapsim.model._vehicle``), fit its parameter
    together with the two base parameters, and score it on held-out data: the other laps
    of the log (or of ``--holdout-log``), or, with a single lap, the sectors left out of
    the fit (cross-validation by sector).
@@ -33,9 +33,9 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares
 
-from .compare import compare_lap, measured_on_grid
-from .errors import LapsimError
-from .qss import qss_batch
+from lapsim.analysis._compare import compare_lap, measured_on_grid
+from lapsim.errors import LapsimError
+from lapsim.solvers.qss._solver import qss_batch
 
 BASE_PARAMETERS = ("friction_coefficient", "drag_coefficient")
 MIN_GAIN = 0.25  # a candidate must cut the held-out RMSE by at least this fraction
@@ -431,8 +431,8 @@ def _sector_folds(lap, track, folds: int = 3):
 
 def _fmu_check(track, base_vehicle, extended_vehicle, laps, variant_path) -> tuple[dict, Path | None]:
     """Driver lap through the FMU before (base) and after (extended), against the held-out laps."""
-    from .driver import drive_lap
-    from .fmu import CarFmu
+    from lapsim.solvers.fmu._driver import drive_lap
+    from lapsim.solvers.fmu._runtime import CarFmu
 
     variant = None
     fmu = None
@@ -465,7 +465,7 @@ def _fmu_check(track, base_vehicle, extended_vehicle, laps, variant_path) -> tup
 
 # vehicle -> Modelica modifiers of LapSim.Vehicles.ExtendedCar
 def _modifiers(vehicle) -> list[str]:
-    from .driver import extended_parameters
+    from lapsim.solvers.fmu._driver import extended_parameters
 
     values = extended_parameters(vehicle)
     arrays: dict[str, list[float]] = {}
@@ -481,8 +481,8 @@ def _modifiers(vehicle) -> list[str]:
 
 def build_variant_fmu(vehicle, output) -> Path:
     """ExtendedCar with ``vehicle`` (its effects included) as the FMU's default values."""
-    from .build import build_fmu
-    from .modelica import LIBRARY_NAME, MODELICA_DIR
+    from lapsim.build._fmu_build import build_fmu
+    from lapsim.build._modelica import LIBRARY_NAME, MODELICA_DIR
 
     with tempfile.TemporaryDirectory(prefix="lapsim-variant-") as work:
         library = Path(work) / LIBRARY_NAME
@@ -524,7 +524,7 @@ def track_with_log_elevation(track, lap, smoothing_m: float = 50.0):
 
 def candidates_figure(diagnosis: Diagnosis):
     """Held-out RMSE of the base model and of every candidate, the named cause highlighted."""
-    from .report import new_figure
+    from lapsim.reporting._html import new_figure
 
     fig = new_figure(figsize=(9, 4))
     ax = fig.add_subplot(111)
@@ -544,7 +544,7 @@ def candidates_figure(diagnosis: Diagnosis):
 
 def residual_figure(track, measured: Measured, before, after, cause: str):
     """Speed residual along the lap, base model against the extended model."""
-    from .report import new_figure
+    from lapsim.reporting._html import new_figure
 
     fig = new_figure(figsize=(11, 3.8))
     ax = fig.add_subplot(111)
@@ -559,7 +559,7 @@ def residual_figure(track, measured: Measured, before, after, cause: str):
 
 
 def diagnosis_html(diagnosis: Diagnosis, track, measured: Measured, title: str) -> str:
-    from .report import dataframe_table, html_report, mapping_table
+    from lapsim.reporting._html import dataframe_table, html_report, mapping_table
     import pandas as pd
 
     summary = diagnosis.to_json()

@@ -11,7 +11,7 @@
   envelope against v^2 (a rise points to downforce).
 * :func:`brake_figure`: deceleration against brake pressure with the fitted gain.
 * :func:`identification_report_html` assembles them with the tables (see
-  :mod:`lapsim.report` for the page format).
+  :mod:`lapsim.reporting._html` for the page format).
 """
 
 from __future__ import annotations
@@ -22,9 +22,9 @@ import math
 import numpy as np
 import pandas as pd
 
-from .identify_fit import G0, RPM
-from .report import html_report, new_figure
-from .vehicle import dumps_toml, vehicle_to_dict
+from lapsim.identify._fits import G0, RPM
+from lapsim.reporting._html import html_report, new_figure
+from lapsim.model._vehicle import dumps_toml, vehicle_to_dict
 
 KMH = 3.6
 

@@ -31,7 +31,7 @@ __all__ = [
     "vehicle_to_dict",
 ]
 
-EXAMPLE_VEHICLE = Path(__file__).resolve().parent / "data" / "touring_car.toml"
+EXAMPLE_VEHICLE = Path(__file__).resolve().parents[1] / "data" / "touring_car.toml"
 
 RPM = 2.0 * math.pi / 60.0  # rad/s per rpm
 DRIVES = ("FWD", "RWD", "AWD")

@@ -1,4 +1,4 @@
-"""The fits behind ``lapsim identify`` (see :mod:`lapsim.identify` for the method and the API).
+"""The fits behind ``lapsim identify`` (see :mod:`lapsim.identify._vehicle` for the method and the API).
 
 Every fit takes the prepared :class:`Samples` (uniform time grid, canonical SI channels) and
 returns a small dataclass with the estimate, its uncertainty, the samples it used (for the

@@ -7,10 +7,10 @@ Pipeline of :func:`calibrate` (``lapsim estimate`` on the command line)
    normalised to ``sum w = 1``).  The cost of a parameter set is the time-weighted speed RMSE
    of its QSS lap, ``sqrt(sum_j w_j (v_sim,j - v_meas,j)^2)`` (``compare.speed_rmse_batch``);
    the residual vector is ``r_j = sqrt(w_j) (v_sim,j - v_meas,j)``, so ``|r|^2 = RMSE^2``.
-2. **Design exploration** (:mod:`lapsim.doe`, paper Fig. 5): effects of Cd, mu, eta, u0, u1 and
+2. **Design exploration** (:mod:`lapsim.calibrate._doe`, paper Fig. 5): effects of Cd, mu, eta, u0, u1 and
    the ratios Cd/mu, mu/eta, Cd/eta on the RMSE; a recommendation of the parameters to keep
    (``params="auto"`` estimates those).
-3. **Monte Carlo** (:mod:`lapsim.montecarlo`, paper 3.2): ``samples`` points of an optimized
+3. **Monte Carlo** (:mod:`lapsim.calibrate._montecarlo`, paper 3.2): ``samples`` points of an optimized
    Latin Hypercube over the ranges, costed in chunks through ``qss_batch``; streamed to a run
    folder (resumable), locally in parallel or on a Dask cluster.  Per parameter: the lower
    boundary of the error cloud and its minimum (the paper's estimate, Fig. 6), the density of
@@ -60,7 +60,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from .errors import EstimationError, LapsimError
+from lapsim.errors import EstimationError, LapsimError
 
 KMH = 3.6
 ALIASES = {"cd": "drag_coefficient", "mu": "friction_coefficient", "eta": "driveline_efficiency",
@@ -89,7 +89,7 @@ def canonical_name(name: str) -> str:
 
 def _float_fields() -> tuple[str, ...]:
     try:
-        from .qss import FLOAT_FIELDS
+        from lapsim.solvers.qss._solver import FLOAT_FIELDS
         return tuple(FLOAT_FIELDS)
     except ImportError:  # pragma: no cover
         return ("mass", "drag_coefficient", "frontal_area", "air_density", "friction_coefficient",
@@ -109,7 +109,7 @@ def check_param_names(names: Sequence[str]) -> list[str]:
     out: list[str] = []
     fields = _float_fields()
     try:
-        from .qss import EFFECT_PARAMETERS
+        from lapsim.solvers.qss._solver import EFFECT_PARAMETERS
     except ImportError:  # pragma: no cover
         EFFECT_PARAMETERS = {}
     for raw in names:
@@ -175,7 +175,7 @@ class Objective:
     """The cost of parameter sets against one logged lap on one track (see the module doc)."""
 
     def __init__(self, track, vehicle, lap):
-        from .compare import measured_on_grid
+        from lapsim.analysis._compare import measured_on_grid
 
         self.track = track
         self.vehicle = vehicle
@@ -190,7 +190,7 @@ class Objective:
     def fingerprint(self) -> str:
         """SHA-256 of everything the costs depend on (track grid, vehicle, measured lap)."""
         if self._fp is None:
-            from .vehicle import vehicle_to_dict
+            from lapsim.model._vehicle import vehicle_to_dict
 
             h = hashlib.sha256()
             for a in (self.track.s, self.track.curvature, self.track.elevation, self.measured, self.weights):
@@ -208,7 +208,7 @@ class Objective:
 
     def speeds(self, params: Mapping[str, Any], workers: int | None = None):
         """(lap_time (N,), speed (N, n_points)) of the QSS laps of N parameter sets."""
-        from .qss import qss_batch
+        from lapsim.solvers.qss._solver import qss_batch
 
         extra = {} if workers is None else {"workers": workers}
         res = qss_batch(self.track, self.vehicle, dict(params), return_speed=True, **extra)
@@ -216,7 +216,7 @@ class Objective:
 
     def evaluate(self, params: Mapping[str, Any], workers: int | None = None):
         """(RMSE [m/s] (N,), lap time [s] (N,)) of N parameter sets."""
-        from .compare import speed_rmse_batch
+        from lapsim.analysis._compare import speed_rmse_batch
 
         lap_time, speed = self.speeds(params, workers)
         return speed_rmse_batch(speed, self.measured, self.weights), lap_time
@@ -381,7 +381,7 @@ def _snap(e: float) -> float:
 
 
 def _combination_name(names: Sequence[str], exponents: Sequence[float]) -> str:
-    from .doe import short
+    from lapsim.calibrate._doe import short
 
     num, den = [], []
     for k, e in zip(names, exponents):
@@ -508,8 +508,8 @@ def calibrate(track, vehicle, lap, *, params: Sequence[str] | str = DEFAULT_PARA
               explore: bool = True, doe_design: str = "olhs", doe_runs: int = 128,
               log: Callable[[str], None] | None = None) -> Calibration:
     """Estimate ``params`` of ``vehicle`` from the logged ``lap`` on ``track`` (see the module doc)."""
-    from . import doe
-    from .montecarlo import boundary_minimum, density_estimate, lower_boundary, run_monte_carlo
+    from lapsim.calibrate import _doe as doe
+    from lapsim.calibrate._montecarlo import boundary_minimum, density_estimate, lower_boundary, run_monte_carlo
 
     say = log or (lambda _msg: None)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
@@ -603,14 +603,14 @@ def calibrate(track, vehicle, lap, *, params: Sequence[str] | str = DEFAULT_PARA
 # ============================================================================ train -> test
 def lap_check(track, vehicle, lap, method: str = "qss", *, ds: float = 1.0) -> dict:
     """Lap time error and speed RMSE of ``vehicle`` against ``lap`` (``compare.compare_lap``)."""
-    from .compare import compare_lap
+    from lapsim.analysis._compare import compare_lap
 
     if method == "fmu":
-        from .driver import drive_lap
+        from lapsim.solvers.fmu._driver import drive_lap
 
         simulated = drive_lap(track, vehicle)
     else:
-        from .qss import solve_qss
+        from lapsim.solvers.qss._solver import solve_qss
 
         simulated = solve_qss(track, vehicle)
     m = compare_lap(lap, simulated, ds=ds, track_length=track.length).metrics
@@ -693,8 +693,8 @@ def result_json(cal: Calibration, checks: dict | None = None, *, inputs: Mapping
 def error_cloud_figure(cal: Calibration):
     """Paper Fig. 6: error vs each parameter, grey circles sized by the sample density, the lower
     boundary dashed, the boundary minimum, the best sample and the refined estimate marked."""
-    from .doe import short
-    from .report import new_figure
+    from lapsim.calibrate._doe import short
+    from lapsim.reporting._html import new_figure
 
     mc = cal.monte_carlo
     p = len(cal.names)
@@ -737,8 +737,8 @@ def error_cloud_figure(cal: Calibration):
 
 def tradeoff_figure(cal: Calibration, trade: dict):
     """The best 10 % of the samples of a trading pair, coloured by error, with the identified combination."""
-    from .doe import short
-    from .report import new_figure
+    from lapsim.calibrate._doe import short
+    from lapsim.reporting._html import new_figure
 
     a, b = trade["parameters"][:2]
     ia, ib = cal.names.index(a), cal.names.index(b)
@@ -770,8 +770,8 @@ def report_html(cal: Calibration, doc: dict, *, comparison=None, title: str | No
     """Self-contained HTML: estimates, Fig. 6 cloud, Fig. 5 Pareto, trade-offs, checks, speed trace."""
     import pandas as pd
 
-    from .doe import pareto_figure
-    from .report import html_report, speed_trace_figure
+    from lapsim.calibrate._doe import pareto_figure
+    from lapsim.reporting._html import html_report, speed_trace_figure
 
     rows = []
     for k, e in doc["estimates"].items():

@@ -1,7 +1,7 @@
 """Laps out of a logged session: splitting, distance, distance grid, track.
 
-This is the second half of :mod:`lapsim.logdata` (which re-exports everything public here);
-import it from there.  It does not import :mod:`lapsim.logdata` at module level, so either
+This is the second half of :mod:`lapsim.logs._read` (which re-exports everything public here);
+import it from there.  It does not import :mod:`lapsim.logs._read` at module level, so either
 module may be imported first.
 
 Lap splitting
@@ -40,8 +40,8 @@ import pandas as pd
 from lapsim.errors import LogError
 
 if TYPE_CHECKING:  # pragma: no cover
-    from lapsim.logdata import Log
-    from lapsim.track import Track
+    from lapsim.logs._read import Log
+    from lapsim.model._track import Track
 
 __all__ = [
     "Lap",
@@ -424,10 +424,10 @@ def track_from_log(lap: Lap, ds: float = 1.0, *, name: str | None = None,
                    smoothing_m: float = 15.0, gps_smoothing_m: float | None = None) -> "Track":
     """A Track of the lap's path.
 
-    With GPS (every sample of the lap has a fix): ``lapsim.track.track_from_latlon`` of the lap's
+    With GPS (every sample of the lap has a fix): ``lapsim.model._track.track_from_latlon`` of the lap's
     latitude/longitude (and altitude when logged).  Without GPS: curvature = lat_acc / speed^2
     (zero below 5 m/s, moving average over ``smoothing_m``) on a uniform grid of the lap
-    length, elevation from altitude if logged, via ``lapsim.track.Track``.
+    length, elevation from altitude if logged, via ``lapsim.model._track.Track``.
     ``gps_smoothing_m`` is the spline's RMS distance from the GPS points (None: the track
     module's default); set it near the receiver's noise level, since a line that follows the
     noise has curvature spikes that slow every corner of the simulation.
@@ -440,7 +440,7 @@ def track_from_log(lap: Lap, ds: float = 1.0, *, name: str | None = None,
                and np.isfinite(data["latitude"].to_numpy(float)).all()
                and np.isfinite(data["longitude"].to_numpy(float)).all())
     if has_gps:
-        from lapsim.track import track_from_latlon  # lazy: track.py is optional for reading logs
+        from lapsim.model._track import track_from_latlon  # lazy: track.py is optional for reading logs
 
         altitude = None
         if "altitude" in data and np.isfinite(data["altitude"].to_numpy(float)).all():
@@ -452,7 +452,7 @@ def track_from_log(lap: Lap, ds: float = 1.0, *, name: str | None = None,
         present = ", ".join(c for c in data.columns)
         raise LogError(f"{src}: lap {lap.number}: no GPS position and no {' / '.join(repr(m) for m in missing)} "
                        f"channel to build a track (lap has: {present})")
-    from lapsim.track import Track  # lazy
+    from lapsim.model._track import Track  # lazy
 
     d, keep = _increasing(lap)
     length = float(d[-1])

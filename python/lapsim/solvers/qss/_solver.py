@@ -91,7 +91,7 @@ import numpy as np
 import pandas as pd
 
 from lapsim.errors import LapsimError, TrackError, VehicleError
-from lapsim.vehicle import EFFECT_LIMITS, EFFECT_PARAMETERS  # one table of effects and their bounds
+from lapsim.model._vehicle import EFFECT_LIMITS, EFFECT_PARAMETERS  # one table of effects and their bounds
 
 __all__ = ["LapResult", "BatchResult", "solve_qss", "qss_batch", "release_buffers",
            "EFFECT_PARAMETERS", "FLOAT_FIELDS"]
@@ -102,7 +102,7 @@ __all__ = ["LapResult", "BatchResult", "solve_qss", "qss_batch", "release_buffer
 
 @dataclass
 class LapResult:
-    """One simulated lap (also produced by ``lapsim.driver`` for the FMU lap)."""
+    """One simulated lap (also produced by ``lapsim.solvers.fmu._driver`` for the FMU lap)."""
 
     lap_time: float            # s
     table: pd.DataFrame        # t, s, v, a_x, a_y, gear, engine_speed, throttle, brake_force (SI)

@@ -71,8 +71,8 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from ._io import atomic_write_bytes, atomic_write_text
-from .errors import EstimationError
+from lapsim._io import atomic_write_bytes, atomic_write_text
+from lapsim.errors import EstimationError
 
 FORMAT_VERSION = 1
 DEFAULT_CHUNK = 2500          # largest default chunk: qss_batch's own column chunk

@@ -29,7 +29,7 @@ __all__ = [
     "local_tangent_plane",
 ]
 
-EXAMPLE_TRACK = Path(__file__).resolve().parent / "data" / "example_circuit.csv"
+EXAMPLE_TRACK = Path(__file__).resolve().parents[1] / "data" / "example_circuit.csv"
 
 SEGMENT_TYPES = {"straight": 0, "left": 1, "right": -1}   # sign of the curvature
 WGS84_A = 6378137.0                 # m, semi-major axis

@@ -63,7 +63,7 @@ from typing import Any, Sequence
 import numpy as np
 import pandas as pd
 
-from .errors import LapsimError
+from lapsim.errors import LapsimError
 
 KMH = 3.6                    # m/s -> km/h
 MAX_LENGTH_MISMATCH = 0.03   # relative; larger means the wrong track

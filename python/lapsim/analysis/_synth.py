@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from .errors import LapsimError
+from lapsim.errors import LapsimError
 
 BRAKE_PRESSURE_AT_MAX_FORCE = 80e5  # Pa; the synthetic brake system's gain
 RUN_IN_S = 2.0  # s of data before the first beacon
@@ -77,8 +77,8 @@ def synthesize(track, vehicle, *, laps: int = 3, seed: int = 0, sensors: SensorM
                origin: tuple[float, float] = (35.37, 138.93), base_altitude_m: float = 600.0,
                sample_rate_hz: float = 20.0, accel_rate_hz: float = 25.0, fmu=None) -> SyntheticSession:
     """Drive ``laps`` flying laps of ``track`` with ``vehicle`` and sample them like a logger."""
-    from .driver import drive_lap
-    from .track import latlon_from_tangent_plane
+    from lapsim.solvers.fmu._driver import drive_lap
+    from lapsim.model._track import latlon_from_tangent_plane
 
     if not (isinstance(laps, int) and laps >= 1):
         raise LapsimError(f"laps must be a whole number >= 1 (got {laps!r})")
@@ -180,7 +180,7 @@ def synthesize(track, vehicle, *, laps: int = 3, seed: int = 0, sensors: SensorM
 
 
 def write_synthetic_log(path: str | os.PathLike, session: SyntheticSession, fmt: str = "aim"):
-    from .logdata import write_aim_csv, write_motec_csv
+    from lapsim.logs._read import write_aim_csv, write_motec_csv
 
     if fmt == "aim":
         return write_aim_csv(path, session.channels, session.metadata)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .report import new_figure
+from lapsim.reporting._html import new_figure
 
 G = 9.80665
 

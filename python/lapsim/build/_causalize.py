@@ -1,4 +1,4 @@
-"""Causalization: solve the flat implicit DAE of ``lapsim.modelica`` for der(x) and the outputs.
+"""Causalization: solve the flat implicit DAE of ``lapsim.build._modelica`` for der(x) and the outputs.
 
 The unknowns are the state derivatives and the algebraic variables. Their incidence
 matrix is put in block-triangular form (casadi ``Sparsity.btf``, a Dulmage-Mendelsohn
@@ -18,8 +18,8 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import maximum_bipartite_matching
 
-from .errors import BuildError
-from .modelica import FlatModel, FlatVariable
+from lapsim.errors import BuildError
+from lapsim.build._modelica import FlatModel, FlatVariable
 
 
 @dataclass

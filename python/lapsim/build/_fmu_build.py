@@ -1,7 +1,7 @@
 """Build an FMU from the Modelica library: ``lapsim build-fmu``.
 
 With OpenModelica's ``omc`` on PATH the build uses it (``buildModelFMU``, FMI 2.0, ME and
-CS). Otherwise: pymoca flattens (``lapsim.modelica``), ``lapsim.causalize`` solves for
+CS). Otherwise: pymoca flattens (``lapsim.build._modelica``), ``lapsim.build._causalize`` solves for
 der(x), and casadi's ``DaeBuilder`` generates and compiles an FMI 3.0 Model Exchange FMU.
 
 Either way the FMU carries the SHA-256 of the Modelica sources in
@@ -24,12 +24,12 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
-from . import __version__
-from ._io import atomic_write_bytes
-from .errors import BuildError
-from .modelica import LIBRARY_NAME, MODELICA_DIR, flatten, source_hash
+from lapsim import __version__
+from lapsim._io import atomic_write_bytes
+from lapsim.errors import BuildError
+from lapsim.build._modelica import LIBRARY_NAME, MODELICA_DIR, flatten, source_hash
 
-FMU_DIR = Path(__file__).resolve().parents[2] / "fmu"
+FMU_DIR = Path(__file__).resolve().parents[3] / "fmu"
 DEFAULT_MODEL = "LapSim.Vehicles.PointMassCar"
 EXTENDED_MODEL = "LapSim.Vehicles.ExtendedCar"
 VARIANTS = (DEFAULT_MODEL, EXTENDED_MODEL)
@@ -124,7 +124,7 @@ def _build_with_casadi(model_name: str, library: Path) -> dict[str, bytes]:
     import casadi as ca
     import fmpy
 
-    from .causalize import causalize
+    from lapsim.build._causalize import causalize
 
     model = causalize(flatten(model_name, library))
     identifier = fmu_identifier(model_name)

@@ -1,0 +1,24 @@
+"""Simulation against logs: the comparison by distance (RMSE, sector deltas, markers) and
+synthetic measured-like logs.
+"""
+
+from ._compare import (
+    Comparison,
+    braking_points_and_apexes,
+    compare_lap,
+    measured_on_grid,
+    speed_rmse_batch,
+)
+from ._synth import NOISELESS, SensorModel, synthesize, write_synthetic_log
+
+__all__ = [
+    "Comparison",
+    "NOISELESS",
+    "SensorModel",
+    "braking_points_and_apexes",
+    "compare_lap",
+    "measured_on_grid",
+    "speed_rmse_batch",
+    "synthesize",
+    "write_synthetic_log",
+]

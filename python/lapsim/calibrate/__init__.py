@@ -1,0 +1,60 @@
+"""Fitting the model to logs: the paper's design exploration (DoE), the OLHS Monte Carlo, least
+squares with uncertainties (estimate), and the diagnosis of hidden effects.
+"""
+
+from ._doe import coded_design, explore, pareto_figure
+from ._montecarlo import (
+    boundary_minimum,
+    chunk_bounds,
+    density_estimate,
+    lower_boundary,
+    olhs_design,
+    run_monte_carlo,
+)
+from ._estimate import (
+    DEFAULT_PARAMS,
+    LITERATURE_RANGES,
+    Objective,
+    Uncertainty,
+    calibrate,
+    canonical_name,
+    check_param_names,
+    correlation_length,
+    parse_range,
+    report_html,
+    resolve_ranges,
+    result_json,
+    tradeoffs,
+    train_test_checks,
+)
+from ._diagnose import candidates_figure, diagnose, diagnosis_html, track_with_log_elevation
+
+__all__ = [
+    "DEFAULT_PARAMS",
+    "LITERATURE_RANGES",
+    "Objective",
+    "Uncertainty",
+    "boundary_minimum",
+    "calibrate",
+    "candidates_figure",
+    "canonical_name",
+    "check_param_names",
+    "chunk_bounds",
+    "coded_design",
+    "correlation_length",
+    "density_estimate",
+    "diagnose",
+    "diagnosis_html",
+    "explore",
+    "lower_boundary",
+    "olhs_design",
+    "pareto_figure",
+    "parse_range",
+    "report_html",
+    "resolve_ranges",
+    "result_json",
+    "run_monte_carlo",
+    "track_with_log_elevation",
+    "tradeoffs",
+    "train_test_checks",
+]

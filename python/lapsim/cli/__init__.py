@@ -1,0 +1,8 @@
+"""The ``lapsim`` command line.
+"""
+
+from ._main import main
+
+__all__ = [
+    "main",
+]

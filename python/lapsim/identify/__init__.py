@@ -1,0 +1,38 @@
+"""A vehicle file from a log: gears, full-load torque, coast-down, grip envelope and brakes, each
+with its source and uncertainty.
+"""
+
+from ._fits import (
+    BrakeFit,
+    CoastFit,
+    GearFit,
+    GripFit,
+    LongitudinalFit,
+    Samples,
+    fit_brakes,
+    fit_coastdown,
+    fit_gears,
+    fit_grip,
+    fit_longitudinal,
+    prepare_samples,
+)
+from ._vehicle import identify_log, identify_vehicle
+from ._report import identification_report_html
+
+__all__ = [
+    "BrakeFit",
+    "CoastFit",
+    "GearFit",
+    "GripFit",
+    "LongitudinalFit",
+    "Samples",
+    "fit_brakes",
+    "fit_coastdown",
+    "fit_gears",
+    "fit_grip",
+    "fit_longitudinal",
+    "identification_report_html",
+    "identify_log",
+    "identify_vehicle",
+    "prepare_samples",
+]
