@@ -23,8 +23,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "python"))
 import numpy as np  # noqa: E402
 
 from lapsim import qss  # noqa: E402
-from lapsim.model._track import EXAMPLE_TRACK, load_track  # noqa: E402
-from lapsim.model._vehicle import EXAMPLE_VEHICLE, load_vehicle  # noqa: E402
+from lapsim.model import EXAMPLE_TRACK, load_track  # noqa: E402
+from lapsim.model import EXAMPLE_VEHICLE, load_vehicle  # noqa: E402
 
 EFFECTS = {
     "downforce": {"cl_a_m2": 0.8},

@@ -2,8 +2,8 @@
 
 import pytest
 
-from lapsim.model._track import EXAMPLE_TRACK, load_track
-from lapsim.model._vehicle import EXAMPLE_VEHICLE, load_vehicle
+from lapsim.model import EXAMPLE_TRACK, load_track
+from lapsim.model import EXAMPLE_VEHICLE, load_vehicle
 
 
 @pytest.fixture(scope="session")

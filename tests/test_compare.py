@@ -16,8 +16,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lapsim.cli._main import main
-from lapsim.analysis._compare import (
+from lapsim.cli import main
+from lapsim.analysis import (
     Comparison,
     braking_points_and_apexes,
     compare_lap,
@@ -25,11 +25,11 @@ from lapsim.analysis._compare import (
     speed_rmse_batch,
 )
 from lapsim.errors import LapsimError
-from lapsim.logs._laps import Lap
-from lapsim.logs._read import write_aim_csv
-from lapsim.solvers.qss._solver import LapResult, qss_batch, solve_qss
-from lapsim.model._track import EXAMPLE_TRACK
-from lapsim.model._vehicle import EXAMPLE_VEHICLE
+from lapsim.logs import Lap
+from lapsim.logs import write_aim_csv
+from lapsim.solvers.qss import LapResult, qss_batch, solve_qss
+from lapsim.model import EXAMPLE_TRACK
+from lapsim.model import EXAMPLE_VEHICLE
 
 FUJI_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "aim_sfj_fuji"
 FUJI = FUJI_DIR / "fuji_sfj_lap_1m57_476.csv"

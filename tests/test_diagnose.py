@@ -14,12 +14,12 @@ import math
 import numpy as np
 import pytest
 
-from lapsim.cli._main import main
-from lapsim.calibrate._diagnose import diagnose, track_with_log_elevation
-from lapsim.logs._read import read_log, split_laps
-from lapsim.analysis._synth import synthesize, write_synthetic_log
-from lapsim.model._track import track_from_segments
-from lapsim.model._vehicle import EXAMPLE_VEHICLE, load_vehicle
+from lapsim.cli import main
+from lapsim.calibrate import diagnose, track_with_log_elevation
+from lapsim.logs import read_log, split_laps
+from lapsim.analysis import synthesize, write_synthetic_log
+from lapsim.model import track_from_segments
+from lapsim.model import EXAMPLE_VEHICLE, load_vehicle
 
 RNG_SEED = 20261213
 
@@ -113,7 +113,7 @@ def test_hidden_effect_is_found(effect, base_car, tmp_path):
 
 
 def test_diagnose_cli_end_to_end(tmp_path, capsys):
-    from lapsim.model._track import EXAMPLE_TRACK
+    from lapsim.model import EXAMPLE_TRACK
 
     log = tmp_path / "winged.csv"
     assert main(["synth", "--track", str(EXAMPLE_TRACK), "--vehicle", str(EXAMPLE_VEHICLE), "--laps", "2",

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from lapsim.solvers.fmu._driver import braking_curve, drive_lap, select_gear
+from lapsim.solvers.fmu import braking_curve, drive_lap, select_gear
 from lapsim.errors import LapsimError
-from lapsim.solvers.qss._solver import solve_qss
-from lapsim.model._track import Track
+from lapsim.solvers.qss import solve_qss
+from lapsim.model import Track
 
 COLUMNS = ["t", "s", "v", "a_x", "a_y", "gear", "engine_speed", "throttle", "brake_force"]
 

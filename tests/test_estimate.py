@@ -17,18 +17,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lapsim.cli._main import main
-from lapsim.calibrate._doe import coded_design, explore
+from lapsim.cli import main
+from lapsim.calibrate import coded_design, explore
 from lapsim.errors import EstimationError
-from lapsim.calibrate._estimate import (DEFAULT_PARAMS, LITERATURE_RANGES, Objective, Uncertainty, calibrate,
+from lapsim.calibrate import (DEFAULT_PARAMS, LITERATURE_RANGES, Objective, Uncertainty, calibrate,
                              canonical_name, check_param_names, correlation_length, parse_range,
                              resolve_ranges, result_json, tradeoffs)
-from lapsim.logs._read import read_log, select_lap
-from lapsim.calibrate._montecarlo import (boundary_minimum, chunk_bounds, density_estimate, lower_boundary,
+from lapsim.logs import read_log, select_lap
+from lapsim.calibrate import (boundary_minimum, chunk_bounds, density_estimate, lower_boundary,
                                olhs_design, run_monte_carlo)
-from lapsim.analysis._synth import synthesize, write_synthetic_log
-from lapsim.model._track import EXAMPLE_TRACK, load_track
-from lapsim.model._vehicle import EXAMPLE_VEHICLE, load_vehicle, save_vehicle
+from lapsim.analysis import synthesize, write_synthetic_log
+from lapsim.model import EXAMPLE_TRACK, load_track
+from lapsim.model import EXAMPLE_VEHICLE, load_vehicle, save_vehicle
 
 ROOT = Path(__file__).resolve().parents[1]
 FUJI_DIR = ROOT.parent / "shared" / "data" / "aim_sfj_fuji"

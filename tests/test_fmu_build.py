@@ -10,10 +10,10 @@ import fmpy
 import pytest
 from fmpy.validation import validate_fmu
 
-from lapsim.build._fmu_build import HASH_MEMBER, build_fmu, default_fmu_path, fmu_source_hash
+from lapsim.build import HASH_MEMBER, build_fmu, default_fmu_path, fmu_source_hash
 from lapsim.errors import BuildError, FmuError
-from lapsim.solvers.fmu._runtime import CarFmu, check_fmu_current
-from lapsim.build._modelica import LIBRARY_NAME, MODELICA_DIR, source_hash
+from lapsim.solvers.fmu import CarFmu, check_fmu_current
+from lapsim.build import LIBRARY_NAME, MODELICA_DIR, source_hash
 
 LIBRARY = MODELICA_DIR / LIBRARY_NAME
 COMMITTED = default_fmu_path()

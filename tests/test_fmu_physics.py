@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from lapsim.build._fmu_build import default_fmu_path
-from lapsim.solvers.fmu._runtime import CarFmu
+from lapsim.build import default_fmu_path
+from lapsim.solvers.fmu import CarFmu
 
 FMU = str(default_fmu_path())
 

@@ -16,13 +16,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lapsim.cli._main import main
+from lapsim.cli import main
 from lapsim.identify._vehicle import _fill_gears, _match_gears, _torque_table, identify_log, identify_vehicle
-from lapsim.identify._fits import RPM
-from lapsim.logs._read import write_aim_csv
-from lapsim.analysis._synth import synthesize, write_synthetic_log
-from lapsim.model._track import EXAMPLE_TRACK, load_track, track_from_segments
-from lapsim.model._vehicle import EXAMPLE_VEHICLE, MAX_TABLE_POINTS, load_vehicle
+from lapsim.units import RPM
+from lapsim.logs import write_aim_csv
+from lapsim.analysis import synthesize, write_synthetic_log
+from lapsim.model import EXAMPLE_TRACK, load_track, track_from_segments
+from lapsim.model import EXAMPLE_VEHICLE, MAX_TABLE_POINTS, load_vehicle
 
 ROOT = Path(__file__).resolve().parents[1]
 FUJI_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "aim_sfj_fuji"
@@ -259,7 +259,7 @@ def test_coastdown_regression_recovers_cda_and_u0_over_a_hilly_road():
 
 
 def test_coastdown_in_gear_is_flagged_as_an_upper_bound():
-    from lapsim.identify._fits import GearFit, fit_coastdown, prepare_samples
+    from lapsim.identify import GearFit, fit_coastdown, prepare_samples
 
     s = prepare_samples(_coast_log())
     in_gear = GearFit(True, gear=np.zeros(s.n, int), log_ratio=np.full(s.n, math.log(30.0)))

@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from lapsim.errors import LapsimError, LogError
-from lapsim.logs._read import (
+from lapsim.logs import (
     AIM_CHANNELS,
     MOTEC_CHANNELS,
     Lap,
@@ -636,7 +636,7 @@ def test_track_from_log_curvature_fallback(fake_track_module, session):
 
 def test_track_from_log_real_track_module(fuji_log):
     try:
-        from lapsim.model._track import track_from_latlon  # noqa: F401
+        from lapsim.model import track_from_latlon  # noqa: F401
     except ImportError:
         pytest.skip("lapsim.model._track.track_from_latlon is not available yet")
     lap = select_lap(fuji_log)

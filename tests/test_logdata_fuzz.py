@@ -21,7 +21,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from lapsim.errors import LogError
-from lapsim.logs._read import AIM_CHANNELS, CANONICAL_CHANNELS, MOTEC_CHANNELS, UNITS, read_log, write_aim_csv, write_motec_csv
+from lapsim.logs import AIM_CHANNELS, CANONICAL_CHANNELS, MOTEC_CHANNELS, UNITS, read_log, write_aim_csv, write_motec_csv
 
 FUJI_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "aim_sfj_fuji"
 FUJI = FUJI_DIR / "fuji_sfj_lap_1m57_476.csv"

@@ -15,9 +15,9 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from lapsim.errors import LapsimError
-from lapsim.solvers.qss._solver import BatchResult, LapResult, qss_batch, solve_qss
-from lapsim.model._track import EXAMPLE_TRACK, Track, load_track
-from lapsim.model._vehicle import EXAMPLE_VEHICLE, Chassis, Vehicle, load_vehicle
+from lapsim.solvers.qss import BatchResult, LapResult, qss_batch, solve_qss
+from lapsim.model import EXAMPLE_TRACK, Track, load_track
+from lapsim.model import EXAMPLE_VEHICLE, Chassis, Vehicle, load_vehicle
 
 RPM = 2.0 * math.pi / 60.0
 G = 9.81

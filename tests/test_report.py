@@ -9,11 +9,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lapsim.analysis._compare import compare_lap
+from lapsim.analysis import compare_lap
 from lapsim.errors import LapsimError
-from lapsim.logs._laps import Lap
-from lapsim.solvers.qss._solver import solve_qss
-from lapsim.reporting._html import (
+from lapsim.logs import Lap
+from lapsim.solvers.qss import solve_qss
+from lapsim.reporting import (
     data_credit,
     figure_png,
     full_load_force,
@@ -26,7 +26,7 @@ from lapsim.reporting._html import (
     track_map_figure,
     write_compare_report,
 )
-from lapsim.model._track import Track
+from lapsim.model import Track
 
 PNG = b"\x89PNG\r\n\x1a\n"
 G0 = 9.80665

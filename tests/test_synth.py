@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from lapsim.cli._main import main
-from lapsim.logs._read import read_log, split_laps
-from lapsim.analysis._synth import NOISELESS, SensorModel, synthesize, write_synthetic_log
+from lapsim.cli import main
+from lapsim.logs import read_log, split_laps
+from lapsim.analysis import NOISELESS, SensorModel, synthesize, write_synthetic_log
 from lapsim.errors import LapsimError
-from lapsim.model._track import EXAMPLE_TRACK
-from lapsim.model._vehicle import EXAMPLE_VEHICLE
+from lapsim.model import EXAMPLE_TRACK
+from lapsim.model import EXAMPLE_VEHICLE
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +38,7 @@ def test_same_seed_same_log_other_seed_other_noise(track, car, session):
 
 def test_noiseless_log_is_the_driver_lap(track, car):
     clean = synthesize(track, car, laps=1, seed=0, sensors=NOISELESS)
-    from lapsim.solvers.fmu._driver import drive_lap
+    from lapsim.solvers.fmu import drive_lap
 
     lap = drive_lap(track, car)
     assert clean.lap_times[0] == pytest.approx(lap.lap_time, abs=1e-9)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from lapsim.errors import TrackError
-from lapsim.model._track import (EXAMPLE_TRACK, Track, load_track, local_tangent_plane, track_from_latlon,
+from lapsim.model import (EXAMPLE_TRACK, Track, load_track, local_tangent_plane, track_from_latlon,
                           track_from_segments, track_from_xy)
 
 FUJI_LOG = Path("/work/shared/data/aim_sfj_fuji/fuji_sfj_lap_1m57_476.csv")

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from lapsim.errors import VehicleError
-from lapsim.model._vehicle import (EXAMPLE_VEHICLE, Chassis, Vehicle, load_vehicle, save_vehicle,
+from lapsim.model import (EXAMPLE_VEHICLE, Chassis, Vehicle, load_vehicle, save_vehicle,
                             vehicle_from_dict, vehicle_to_dict)
 
 DATA = Path(EXAMPLE_VEHICLE).parent

@@ -2,6 +2,6 @@
 
 import sys
 
-from lapsim.cli._main import main
+from lapsim.cli import main
 
 sys.exit(main())

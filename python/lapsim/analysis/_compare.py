@@ -64,8 +64,8 @@ import numpy as np
 import pandas as pd
 
 from lapsim.errors import LapsimError
+from lapsim.units import KMH
 
-KMH = 3.6                    # m/s -> km/h
 MAX_LENGTH_MISMATCH = 0.03   # relative; larger means the wrong track
 MIN_WEIGHT_SPEED = 1.0       # m/s; floor of v_meas in the time weights
 BRAKING_DROP_KMH = 8.0       # a braking phase must lose at least this much speed

@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 from lapsim.errors import LapsimError
+from lapsim.units import G0
 
 BRAKE_PRESSURE_AT_MAX_FORCE = 80e5  # Pa; the synthetic brake system's gain
 RUN_IN_S = 2.0  # s of data before the first beacon
@@ -77,8 +78,8 @@ def synthesize(track, vehicle, *, laps: int = 3, seed: int = 0, sensors: SensorM
                origin: tuple[float, float] = (35.37, 138.93), base_altitude_m: float = 600.0,
                sample_rate_hz: float = 20.0, accel_rate_hz: float = 25.0, fmu=None) -> SyntheticSession:
     """Drive ``laps`` flying laps of ``track`` with ``vehicle`` and sample them like a logger."""
-    from lapsim.solvers.fmu._driver import drive_lap
-    from lapsim.model._track import latlon_from_tangent_plane
+    from lapsim.solvers.fmu import drive_lap
+    from lapsim.model import latlon_from_tangent_plane
 
     if not (isinstance(laps, int) and laps >= 1):
         raise LapsimError(f"laps must be a whole number >= 1 (got {laps!r})")
@@ -131,8 +132,8 @@ def synthesize(track, vehicle, *, laps: int = 3, seed: int = 0, sensors: SensorM
     altitude = base_altitude_m + elevation + rng.normal(0.0, sensors.altitude_m, t.size)
 
     accel_times = np.arange(0.0, offset, 1.0 / accel_rate_hz)
-    lon_acc = at("a_x", accel_times) + rng.normal(0.0, sensors.accel_g * 9.80665, accel_times.size)
-    lat_acc = at("a_y", accel_times) + rng.normal(0.0, sensors.accel_g * 9.80665, accel_times.size)
+    lon_acc = at("a_x", accel_times) + rng.normal(0.0, sensors.accel_g * G0, accel_times.size)
+    lat_acc = at("a_y", accel_times) + rng.normal(0.0, sensors.accel_g * G0, accel_times.size)
 
     speed = at("v") + rng.normal(0.0, sensors.speed_kmh / 3.6, t.size)
     channels = pd.DataFrame({
@@ -180,7 +181,7 @@ def synthesize(track, vehicle, *, laps: int = 3, seed: int = 0, sensors: SensorM
 
 
 def write_synthetic_log(path: str | os.PathLike, session: SyntheticSession, fmt: str = "aim"):
-    from lapsim.logs._read import write_aim_csv, write_motec_csv
+    from lapsim.logs import write_aim_csv, write_motec_csv
 
     if fmt == "aim":
         return write_aim_csv(path, session.channels, session.metadata)

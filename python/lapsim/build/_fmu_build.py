@@ -27,13 +27,19 @@ from pathlib import Path
 from lapsim import __version__
 from lapsim._io import atomic_write_bytes
 from lapsim.errors import BuildError
-from lapsim.build._modelica import LIBRARY_NAME, MODELICA_DIR, flatten, source_hash
-
-FMU_DIR = Path(__file__).resolve().parents[3] / "fmu"
-DEFAULT_MODEL = "LapSim.Vehicles.PointMassCar"
-EXTENDED_MODEL = "LapSim.Vehicles.ExtendedCar"
-VARIANTS = (DEFAULT_MODEL, EXTENDED_MODEL)
-HASH_MEMBER = "extra/org.lapsim.build/sources.sha256"
+from lapsim.build._modelica import flatten
+from lapsim.build._sources import (  # noqa: F401 (re-exported)
+    DEFAULT_MODEL,
+    EXTENDED_MODEL,
+    HASH_MEMBER,
+    LIBRARY_NAME,
+    MODELICA_DIR,
+    VARIANTS,
+    default_fmu_path,
+    fmu_identifier,
+    fmu_source_hash,
+    source_hash,
+)
 _ZIP_DATE = (2020, 1, 1, 0, 0, 0)
 
 # SI base-unit exponents of every unit the library uses, for the FMI UnitDefinitions.
@@ -60,14 +66,6 @@ _BASE_UNITS = {
 
 # Physical ranges of the inputs, written into the model description for other tools.
 _INPUT_RANGES = {"throttle": (0.0, 1.0), "brake_force": (0.0, None), "gear": (0.0, 6.0)}
-
-
-def fmu_identifier(model_name: str) -> str:
-    return model_name.replace("LapSim.Vehicles.", "LapSim_").replace(".", "_")
-
-
-def default_fmu_path(model_name: str = DEFAULT_MODEL) -> Path:
-    return FMU_DIR / f"{fmu_identifier(model_name)}.fmu"
 
 
 def build_fmu(
@@ -236,17 +234,6 @@ def _finish_model_description(xml: bytes, model_name: str, sources_sha256: str, 
     if stamp is not None:
         root.set("generationDateAndTime", stamp)
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
-
-
-def fmu_source_hash(fmu_path: str | os.PathLike) -> str | None:
-    """The Modelica source hash recorded in an FMU, or None for a foreign FMU."""
-    try:
-        with zipfile.ZipFile(fmu_path) as archive:
-            return archive.read(HASH_MEMBER).decode().strip()
-    except KeyError:
-        return None
-    except (OSError, zipfile.BadZipFile) as error:
-        raise BuildError(f"{fmu_path}: not a readable FMU ({error})") from None
 
 
 def main_build(model_name: str, output: str | None, backend: str) -> Path:

@@ -12,7 +12,6 @@ are made legal casadi function names.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import re
 import types
 from dataclasses import dataclass, field
@@ -21,10 +20,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from lapsim.build._sources import LIBRARY_NAME, MODELICA_DIR, source_files, source_hash  # noqa: F401 (re-exported)
 from lapsim.errors import BuildError
-
-LIBRARY_NAME = "LapSim"
-MODELICA_DIR = Path(__file__).resolve().parents[3] / "modelica"
 
 # Constructs that pymoca or the causalization cannot carry into an FMU, with the reason.
 _UNSUPPORTED = {
@@ -58,23 +55,6 @@ class FlatModel:
     residuals: list[ca.MX]
     descriptions: dict[str, str] = field(default_factory=dict)
     experiment: dict[str, float] = field(default_factory=dict)
-
-
-def source_files(library: Path) -> list[Path]:
-    """All ``.mo`` files of the library, sorted so hashes and builds are reproducible."""
-    return sorted(p for p in Path(library).rglob("*.mo") if p.is_file())
-
-
-def source_hash(library: Path) -> str:
-    """SHA-256 over the relative paths and contents of every Modelica source file."""
-    library = Path(library)
-    digest = hashlib.sha256()
-    for path in source_files(library):
-        digest.update(path.relative_to(library).as_posix().encode())
-        digest.update(b"\0")
-        digest.update(path.read_bytes().replace(b"\r\n", b"\n"))
-        digest.update(b"\0")
-    return digest.hexdigest()
 
 
 def _strip_comments_and_strings(text: str) -> str:

@@ -27,7 +27,7 @@ from ._estimate import (
     tradeoffs,
     train_test_checks,
 )
-from ._diagnose import candidates_figure, diagnose, diagnosis_html, track_with_log_elevation
+from ._diagnose import candidates_figure, diagnose, diagnosis_html, laps_on_grid, track_with_log_elevation
 
 __all__ = [
     "DEFAULT_PARAMS",
@@ -46,6 +46,7 @@ __all__ = [
     "diagnose",
     "diagnosis_html",
     "explore",
+    "laps_on_grid",
     "lower_boundary",
     "olhs_design",
     "pareto_figure",

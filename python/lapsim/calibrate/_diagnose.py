@@ -33,9 +33,9 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares
 
-from lapsim.analysis._compare import compare_lap, measured_on_grid
+from lapsim.analysis import compare_lap, measured_on_grid
 from lapsim.errors import LapsimError
-from lapsim.solvers.qss._solver import qss_batch
+from lapsim.solvers.qss import qss_batch
 
 BASE_PARAMETERS = ("friction_coefficient", "drag_coefficient")
 MIN_GAIN = 0.25  # a candidate must cut the held-out RMSE by at least this fraction
@@ -346,7 +346,11 @@ def _phases(track, measured: Measured, speed: np.ndarray) -> tuple[list[dict], l
 # --------------------------------------------------------------------------- the whole job
 
 
-def _on_grid(laps, track, mask=None) -> list[Measured]:
+def laps_on_grid(laps, track, mask=None) -> list[Measured]:
+    """Each lap's measured speed and time-step weights on ``track``'s distance grid.
+
+    ``mask`` (bool per grid point, default all) marks the points that count in the RMSE.
+    """
     out = []
     for lap in laps:
         speed, weights = measured_on_grid(lap, track)
@@ -376,11 +380,11 @@ def diagnose(track, vehicle, laps, holdout_laps=None, *, fmu_check: bool = True,
     train_laps = laps[:1]
     held_laps = list(holdout_laps or laps[1:])
     if held_laps:
-        training = _on_grid(train_laps, track)
-        holdout = _on_grid(held_laps, track)
+        training = laps_on_grid(train_laps, track)
+        holdout = laps_on_grid(held_laps, track)
     else:  # one lap: fit on two sectors, score on the third, in turn
         training, holdout = _sector_folds(train_laps[0], track)
-    floor = noise_floor_kmh(_on_grid(laps, track)) if len(laps) > 1 else 0.0
+    floor = noise_floor_kmh(laps_on_grid(laps, track)) if len(laps) > 1 else 0.0
 
     say = progress or (lambda message: None)
     say("calibrating the base model")
@@ -405,7 +409,7 @@ def diagnose(track, vehicle, laps, holdout_laps=None, *, fmu_check: bool = True,
     else:
         cause = "unexplained"
 
-    reference = _on_grid(train_laps, track)[0]
+    reference = laps_on_grid(train_laps, track)[0]
     phases, worst = _phases(track, reference, _speeds(track, base.vehicle, {})[0])
     result = Diagnosis(cause, base, fits, skipped, phases, worst, floor)
     best = result.best
@@ -431,8 +435,8 @@ def _sector_folds(lap, track, folds: int = 3):
 
 def _fmu_check(track, base_vehicle, extended_vehicle, laps, variant_path) -> tuple[dict, Path | None]:
     """Driver lap through the FMU before (base) and after (extended), against the held-out laps."""
-    from lapsim.solvers.fmu._driver import drive_lap
-    from lapsim.solvers.fmu._runtime import CarFmu
+    from lapsim.solvers.fmu import drive_lap
+    from lapsim.solvers.fmu import CarFmu
 
     variant = None
     fmu = None
@@ -465,7 +469,7 @@ def _fmu_check(track, base_vehicle, extended_vehicle, laps, variant_path) -> tup
 
 # vehicle -> Modelica modifiers of LapSim.Vehicles.ExtendedCar
 def _modifiers(vehicle) -> list[str]:
-    from lapsim.solvers.fmu._driver import extended_parameters
+    from lapsim.solvers.fmu import extended_parameters
 
     values = extended_parameters(vehicle)
     arrays: dict[str, list[float]] = {}
@@ -481,8 +485,8 @@ def _modifiers(vehicle) -> list[str]:
 
 def build_variant_fmu(vehicle, output) -> Path:
     """ExtendedCar with ``vehicle`` (its effects included) as the FMU's default values."""
-    from lapsim.build._fmu_build import build_fmu
-    from lapsim.build._modelica import LIBRARY_NAME, MODELICA_DIR
+    from lapsim.build import build_fmu
+    from lapsim.build import LIBRARY_NAME, MODELICA_DIR
 
     with tempfile.TemporaryDirectory(prefix="lapsim-variant-") as work:
         library = Path(work) / LIBRARY_NAME
@@ -524,7 +528,7 @@ def track_with_log_elevation(track, lap, smoothing_m: float = 50.0):
 
 def candidates_figure(diagnosis: Diagnosis):
     """Held-out RMSE of the base model and of every candidate, the named cause highlighted."""
-    from lapsim.reporting._html import new_figure
+    from lapsim.reporting import new_figure
 
     fig = new_figure(figsize=(9, 4))
     ax = fig.add_subplot(111)
@@ -544,7 +548,7 @@ def candidates_figure(diagnosis: Diagnosis):
 
 def residual_figure(track, measured: Measured, before, after, cause: str):
     """Speed residual along the lap, base model against the extended model."""
-    from lapsim.reporting._html import new_figure
+    from lapsim.reporting import new_figure
 
     fig = new_figure(figsize=(11, 3.8))
     ax = fig.add_subplot(111)
@@ -559,7 +563,7 @@ def residual_figure(track, measured: Measured, before, after, cause: str):
 
 
 def diagnosis_html(diagnosis: Diagnosis, track, measured: Measured, title: str) -> str:
-    from lapsim.reporting._html import dataframe_table, html_report, mapping_table
+    from lapsim.reporting import dataframe_table, html_report, mapping_table
     import pandas as pd
 
     summary = diagnosis.to_json()

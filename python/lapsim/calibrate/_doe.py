@@ -44,8 +44,8 @@ import numpy as np
 import pandas as pd
 
 from lapsim.errors import EstimationError
+from lapsim.units import KMH
 
-KMH = 3.6
 DEFAULT_RATIOS = (("drag_coefficient", "friction_coefficient"),
                   ("friction_coefficient", "driveline_efficiency"),
                   ("drag_coefficient", "driveline_efficiency"))
@@ -189,7 +189,7 @@ def effects_from_runs(factors, ranges, design, coded, values, y, *, ratios=DEFAU
 
 def pareto_figure(exploration: Exploration, *, title: str | None = None):
     """Paper Fig. 5: signed effects as a Pareto chart (largest first) with the cumulative share."""
-    from lapsim.reporting._html import new_figure
+    from lapsim.reporting import new_figure
 
     e = exploration.effects
     fig = new_figure(figsize=(10, max(3.5, 0.32 * len(e) + 1.5)))

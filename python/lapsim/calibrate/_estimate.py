@@ -61,8 +61,8 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from lapsim.errors import EstimationError, LapsimError
+from lapsim.units import KMH
 
-KMH = 3.6
 ALIASES = {"cd": "drag_coefficient", "mu": "friction_coefficient", "eta": "driveline_efficiency",
            "u0": "rolling_resistance_u0", "u1": "rolling_resistance_u1"}
 DEFAULT_PARAMS = ("drag_coefficient", "driveline_efficiency", "friction_coefficient")
@@ -89,7 +89,7 @@ def canonical_name(name: str) -> str:
 
 def _float_fields() -> tuple[str, ...]:
     try:
-        from lapsim.solvers.qss._solver import FLOAT_FIELDS
+        from lapsim.solvers.qss import FLOAT_FIELDS
         return tuple(FLOAT_FIELDS)
     except ImportError:  # pragma: no cover
         return ("mass", "drag_coefficient", "frontal_area", "air_density", "friction_coefficient",
@@ -109,7 +109,7 @@ def check_param_names(names: Sequence[str]) -> list[str]:
     out: list[str] = []
     fields = _float_fields()
     try:
-        from lapsim.solvers.qss._solver import EFFECT_PARAMETERS
+        from lapsim.solvers.qss import EFFECT_PARAMETERS
     except ImportError:  # pragma: no cover
         EFFECT_PARAMETERS = {}
     for raw in names:
@@ -175,7 +175,7 @@ class Objective:
     """The cost of parameter sets against one logged lap on one track (see the module doc)."""
 
     def __init__(self, track, vehicle, lap):
-        from lapsim.analysis._compare import measured_on_grid
+        from lapsim.analysis import measured_on_grid
 
         self.track = track
         self.vehicle = vehicle
@@ -190,7 +190,7 @@ class Objective:
     def fingerprint(self) -> str:
         """SHA-256 of everything the costs depend on (track grid, vehicle, measured lap)."""
         if self._fp is None:
-            from lapsim.model._vehicle import vehicle_to_dict
+            from lapsim.model import vehicle_to_dict
 
             h = hashlib.sha256()
             for a in (self.track.s, self.track.curvature, self.track.elevation, self.measured, self.weights):
@@ -208,7 +208,7 @@ class Objective:
 
     def speeds(self, params: Mapping[str, Any], workers: int | None = None):
         """(lap_time (N,), speed (N, n_points)) of the QSS laps of N parameter sets."""
-        from lapsim.solvers.qss._solver import qss_batch
+        from lapsim.solvers.qss import qss_batch
 
         extra = {} if workers is None else {"workers": workers}
         res = qss_batch(self.track, self.vehicle, dict(params), return_speed=True, **extra)
@@ -216,7 +216,7 @@ class Objective:
 
     def evaluate(self, params: Mapping[str, Any], workers: int | None = None):
         """(RMSE [m/s] (N,), lap time [s] (N,)) of N parameter sets."""
-        from lapsim.analysis._compare import speed_rmse_batch
+        from lapsim.analysis import speed_rmse_batch
 
         lap_time, speed = self.speeds(params, workers)
         return speed_rmse_batch(speed, self.measured, self.weights), lap_time
@@ -603,14 +603,14 @@ def calibrate(track, vehicle, lap, *, params: Sequence[str] | str = DEFAULT_PARA
 # ============================================================================ train -> test
 def lap_check(track, vehicle, lap, method: str = "qss", *, ds: float = 1.0) -> dict:
     """Lap time error and speed RMSE of ``vehicle`` against ``lap`` (``compare.compare_lap``)."""
-    from lapsim.analysis._compare import compare_lap
+    from lapsim.analysis import compare_lap
 
     if method == "fmu":
-        from lapsim.solvers.fmu._driver import drive_lap
+        from lapsim.solvers.fmu import drive_lap
 
         simulated = drive_lap(track, vehicle)
     else:
-        from lapsim.solvers.qss._solver import solve_qss
+        from lapsim.solvers.qss import solve_qss
 
         simulated = solve_qss(track, vehicle)
     m = compare_lap(lap, simulated, ds=ds, track_length=track.length).metrics
@@ -694,7 +694,7 @@ def error_cloud_figure(cal: Calibration):
     """Paper Fig. 6: error vs each parameter, grey circles sized by the sample density, the lower
     boundary dashed, the boundary minimum, the best sample and the refined estimate marked."""
     from lapsim.calibrate._doe import short
-    from lapsim.reporting._html import new_figure
+    from lapsim.reporting import new_figure
 
     mc = cal.monte_carlo
     p = len(cal.names)
@@ -738,7 +738,7 @@ def error_cloud_figure(cal: Calibration):
 def tradeoff_figure(cal: Calibration, trade: dict):
     """The best 10 % of the samples of a trading pair, coloured by error, with the identified combination."""
     from lapsim.calibrate._doe import short
-    from lapsim.reporting._html import new_figure
+    from lapsim.reporting import new_figure
 
     a, b = trade["parameters"][:2]
     ia, ib = cal.names.index(a), cal.names.index(b)
@@ -771,7 +771,7 @@ def report_html(cal: Calibration, doc: dict, *, comparison=None, title: str | No
     import pandas as pd
 
     from lapsim.calibrate._doe import pareto_figure
-    from lapsim.reporting._html import html_report, speed_trace_figure
+    from lapsim.reporting import html_report, speed_trace_figure
 
     rows = []
     for k, e in doc["estimates"].items():

@@ -35,7 +35,7 @@ def _write_outputs(outputs) -> None:
 
 
 def _vehicle_text(vehicle) -> str:
-    from lapsim.model._vehicle import dumps_toml, vehicle_to_dict
+    from lapsim.model import dumps_toml, vehicle_to_dict
 
     return dumps_toml(vehicle_to_dict(vehicle))
 
@@ -72,8 +72,8 @@ def _check_ds(ds: float) -> None:
 
 def _track_for(args, lap):
     """The circuit for a lap: --track resampled to --ds, else built from the log's GPS."""
-    from lapsim.logs._read import track_from_log
-    from lapsim.model._track import load_track
+    from lapsim.logs import track_from_log
+    from lapsim.model import load_track
 
     if args.track:
         return load_track(args.track).resampled(args.ds), str(args.track)
@@ -81,7 +81,7 @@ def _track_for(args, lap):
 
 
 def _cmd_build_fmu(args) -> int:
-    from lapsim.build._fmu_build import VARIANTS, main_build
+    from lapsim.build import VARIANTS, main_build
 
     if args.all and args.out:
         raise LapsimError("--out names one FMU; it cannot be used with --all")
@@ -91,9 +91,9 @@ def _cmd_build_fmu(args) -> int:
 
 
 def _cmd_wot(args) -> int:
-    from lapsim.solvers.fmu._driver import accelerate
-    from lapsim.solvers.fmu._runtime import CarFmu
-    from lapsim.model._vehicle import EXAMPLE_VEHICLE, load_vehicle
+    from lapsim.solvers.fmu import accelerate
+    from lapsim.solvers.fmu import CarFmu
+    from lapsim.model import EXAMPLE_VEHICLE, load_vehicle
 
     vehicle = load_vehicle(args.vehicle or EXAMPLE_VEHICLE)
     run = accelerate(CarFmu(args.fmu), vehicle, duration=args.duration)
@@ -115,10 +115,10 @@ def _cmd_wot(args) -> int:
 def _cmd_compare(args) -> int:
     from pathlib import Path
 
-    from lapsim.analysis._compare import compare_lap
-    from lapsim.logs._read import read_log, select_lap
-    from lapsim.reporting._html import compare_report_html, data_credit, figure_png, speed_trace_figure
-    from lapsim.model._vehicle import load_vehicle
+    from lapsim.analysis import compare_lap
+    from lapsim.logs import read_log, select_lap
+    from lapsim.reporting import compare_report_html, data_credit, figure_png, speed_trace_figure
+    from lapsim.model import load_vehicle
 
     _check_ds(args.ds)
     which = _lap_choice(args.lap)
@@ -136,13 +136,13 @@ def _cmd_compare(args) -> int:
     track, track_source = _track_for(args, lap)
     if args.method == "fmu":
         try:
-            from lapsim.solvers.fmu._driver import drive_lap
+            from lapsim.solvers.fmu import drive_lap
         except ImportError:
             raise LapsimError("--method fmu needs lapsim.solvers.fmu._driver.drive_lap, which this installation does not "
                               "have yet; use --method qss") from None
         simulated = drive_lap(track, vehicle)
     else:
-        from lapsim.solvers.qss._solver import solve_qss
+        from lapsim.solvers.qss import solve_qss
 
         simulated = solve_qss(track, vehicle)
     comparison = compare_lap(lap, simulated, sectors=sectors, ds=args.ds, track_length=track.length)
@@ -168,24 +168,24 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_lap(args) -> int:
-    from lapsim.model._track import load_track
-    from lapsim.model._vehicle import load_vehicle
+    from lapsim.model import load_track
+    from lapsim.model import load_vehicle
 
     track = load_track(args.track)
     vehicle = load_vehicle(args.vehicle)
     if args.method == "qss":
-        from lapsim.solvers.qss._solver import solve_qss
+        from lapsim.solvers.qss import solve_qss
 
         result = solve_qss(track, vehicle)
     else:
-        from lapsim.solvers.fmu._driver import drive_lap
-        from lapsim.solvers.fmu._runtime import CarFmu
+        from lapsim.solvers.fmu import drive_lap
+        from lapsim.solvers.fmu import CarFmu
 
         result = drive_lap(track, vehicle, CarFmu(args.fmu) if args.fmu else None)
     plot = None
     if args.plot:
-        from lapsim.reporting._figures import lap_figure
-        from lapsim.reporting._html import figure_png
+        from lapsim.reporting import lap_figure
+        from lapsim.reporting import figure_png
 
         plot = figure_png(lap_figure([result], f"{vehicle.name} on {track.name or args.track}"))
     _write_outputs([(args.out, result.table.to_csv(index=False) if args.out else None), (args.plot, plot)])
@@ -224,9 +224,9 @@ def _parse_effects(items) -> dict:
 
 
 def _cmd_synth(args) -> int:
-    from lapsim.analysis._synth import SensorModel, NOISELESS, synthesize, write_synthetic_log
-    from lapsim.model._track import load_track
-    from lapsim.model._vehicle import load_vehicle
+    from lapsim.analysis import SensorModel, NOISELESS, synthesize, write_synthetic_log
+    from lapsim.model import load_track
+    from lapsim.model import load_vehicle
 
     track = load_track(args.track)
     vehicle = load_vehicle(args.vehicle)
@@ -245,10 +245,10 @@ def _cmd_diagnose(args) -> int:
     import sys as _sys
     from pathlib import Path
 
-    from lapsim.calibrate._diagnose import _on_grid, diagnose, diagnosis_html, track_with_log_elevation
-    from lapsim.logs._read import read_log, split_laps, track_from_log
-    from lapsim.model._track import load_track
-    from lapsim.model._vehicle import load_vehicle
+    from lapsim.calibrate import laps_on_grid, diagnose, diagnosis_html, track_with_log_elevation
+    from lapsim.logs import read_log, split_laps, track_from_log
+    from lapsim.model import load_track
+    from lapsim.model import load_vehicle
 
     _check_distinct_outputs(json=args.json, report=args.report, out=args.out, fmu_out=args.fmu_out,
                             figure=args.figure)
@@ -271,12 +271,12 @@ def _cmd_diagnose(args) -> int:
                       variant_fmu=fmu_out, progress=say)
     summary = result.to_json()
     summary["vehicle_file"] = str(vehicle_out)
-    page = diagnosis_html(result, track, _on_grid([fastest], track)[0], f"Diagnosis: {Path(args.log).name}") \
+    page = diagnosis_html(result, track, laps_on_grid([fastest], track)[0], f"Diagnosis: {Path(args.log).name}") \
         if args.report else None
     figure = None
     if args.figure:
-        from lapsim.calibrate._diagnose import candidates_figure
-        from lapsim.reporting._html import figure_png
+        from lapsim.calibrate import candidates_figure
+        from lapsim.reporting import figure_png
 
         figure = figure_png(candidates_figure(result))
     _write_outputs([(vehicle_out, _vehicle_text(result.extended_vehicle)),
@@ -292,12 +292,12 @@ def _cmd_diagnose(args) -> int:
 def _cmd_estimate(args) -> int:
     from pathlib import Path
 
-    from lapsim.analysis._compare import compare_lap
-    from lapsim.calibrate._estimate import calibrate, parse_range, report_html, result_json, train_test_checks
-    from lapsim.logs._read import read_log, select_lap, track_from_log
-    from lapsim.solvers.qss._solver import solve_qss
-    from lapsim.model._track import load_track
-    from lapsim.model._vehicle import dumps_toml, load_vehicle, vehicle_from_dict, vehicle_to_dict
+    from lapsim.analysis import compare_lap
+    from lapsim.calibrate import calibrate, parse_range, report_html, result_json, train_test_checks
+    from lapsim.logs import read_log, select_lap, track_from_log
+    from lapsim.solvers.qss import solve_qss
+    from lapsim.model import load_track
+    from lapsim.model import dumps_toml, load_vehicle, vehicle_from_dict, vehicle_to_dict
 
     _check_ds(args.ds)
     if args.test_track and not args.test_log:
@@ -384,9 +384,9 @@ def _cmd_estimate(args) -> int:
 def _cmd_identify(args) -> int:
     import math
 
-    from lapsim.identify._vehicle import identify_log
-    from lapsim.identify._report import identification_report_html
-    from lapsim.reporting._html import data_credit
+    from lapsim.identify import identify_log
+    from lapsim.identify import identification_report_html
+    from lapsim.reporting import data_credit
 
     which = _lap_choice(args.lap, allow_all=True)
     if not math.isfinite(args.mass_kg):

@@ -19,9 +19,8 @@ import pandas as pd
 from scipy.ndimage import gaussian_filter1d
 from scipy.signal import find_peaks, savgol_filter
 from scipy.stats import norm
+from lapsim.units import G0, RPM
 
-G0 = 9.80665          # m/s^2 per logged g
-RPM = 2.0 * math.pi / 60.0
 
 MIN_SPEED = 5.0               # m/s; below it GPS speed, ratios and accelerations are unreliable
 MAX_GAP_S = 0.5               # a hole in the time axis longer than this cuts the data

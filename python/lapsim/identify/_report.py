@@ -22,11 +22,11 @@ import math
 import numpy as np
 import pandas as pd
 
-from lapsim.identify._fits import G0, RPM
-from lapsim.reporting._html import html_report, new_figure
-from lapsim.model._vehicle import dumps_toml, vehicle_to_dict
+from lapsim.units import G0, KMH, RPM
+from lapsim.reporting import html_report, new_figure
+from lapsim.model import dumps_toml, vehicle_to_dict
 
-KMH = 3.6
+
 
 
 def _cmap(n):

@@ -95,7 +95,8 @@ from lapsim.identify._fits import (
     fit_longitudinal,
     prepare_samples,
 )
-from lapsim.model._vehicle import EXAMPLE_VEHICLE, MAX_GEARS, MAX_TABLE_POINTS, Vehicle, load_vehicle
+from lapsim.model import EXAMPLE_VEHICLE, MAX_GEARS, MAX_TABLE_POINTS, Vehicle, load_vehicle
+from lapsim.units import G0
 
 __all__ = ["Estimate", "Identification", "identify_vehicle", "identify_log", "MIN_MASS_KG", "MAX_MASS_KG"]
 
@@ -231,8 +232,8 @@ def _check_mass(mass) -> float:
 
 
 def _data_frame(data) -> tuple[pd.DataFrame, str]:
-    from lapsim.logs._laps import Lap
-    from lapsim.logs._read import Log
+    from lapsim.logs import Lap
+    from lapsim.logs import Log
 
     if isinstance(data, Log):
         return data.channels, data.name
@@ -561,7 +562,7 @@ def identify_vehicle(data, mass, *, drive: str | None = None, base: Vehicle | No
         keep("friction_coefficient", base.friction_coefficient)
     brakes = fit_brakes(s, mass=mass, gravity=g, c2=c2_final, c0=c0_final, estimate_c2=True)
     if brakes.peak_decel is not None:
-        values["peak_deceleration_g"] = Estimate(brakes.peak_decel / 9.80665, "log", None, "g",
+        values["peak_deceleration_g"] = Estimate(brakes.peak_decel / G0, "log", None, "g",
                                                  "kinematic deceleration with grade, smoothed over 0.25 s")
         peak = brakes.peak_tyre_force
         if peak > base.max_brake_force:
@@ -596,7 +597,7 @@ def identify_log(path: str | os.PathLike, mass, *, drive: str | None = None,
                  base: str | os.PathLike | Vehicle | None = None, lap: Any = "all",
                  final_drive: float | None = None) -> Identification:
     """Read a log and identify the vehicle from the whole session (``lap="all"``), the fastest lap or lap N."""
-    from lapsim.logs._read import read_log, select_lap
+    from lapsim.logs import read_log, select_lap
 
     mass = _check_mass(mass)
     base_vehicle = load_vehicle(base) if isinstance(base, (str, os.PathLike)) else base

@@ -41,7 +41,7 @@ from lapsim.errors import LogError
 
 if TYPE_CHECKING:  # pragma: no cover
     from lapsim.logs._read import Log
-    from lapsim.model._track import Track
+    from lapsim.model import Track
 
 __all__ = [
     "Lap",
@@ -440,7 +440,7 @@ def track_from_log(lap: Lap, ds: float = 1.0, *, name: str | None = None,
                and np.isfinite(data["latitude"].to_numpy(float)).all()
                and np.isfinite(data["longitude"].to_numpy(float)).all())
     if has_gps:
-        from lapsim.model._track import track_from_latlon  # lazy: track.py is optional for reading logs
+        from lapsim.model import track_from_latlon  # lazy: track.py is optional for reading logs
 
         altitude = None
         if "altitude" in data and np.isfinite(data["altitude"].to_numpy(float)).all():
@@ -452,7 +452,7 @@ def track_from_log(lap: Lap, ds: float = 1.0, *, name: str | None = None,
         present = ", ".join(c for c in data.columns)
         raise LogError(f"{src}: lap {lap.number}: no GPS position and no {' / '.join(repr(m) for m in missing)} "
                        f"channel to build a track (lap has: {present})")
-    from lapsim.model._track import Track  # lazy
+    from lapsim.model import Track  # lazy
 
     d, keep = _increasing(lap)
     length = float(d[-1])

@@ -105,6 +105,7 @@ from lapsim.logs._laps import (  # re-exported: the contract puts them in lapsim
     split_laps,
     track_from_log,
 )
+from lapsim.units import G0
 
 __all__ = [
     "Log",
@@ -125,7 +126,6 @@ __all__ = [
     "MAX_BAD_ROW_FRACTION",
 ]
 
-G0 = 9.80665
 MAX_GAP_S = 0.5
 MAX_BAD_ROW_FRACTION = 0.20
 

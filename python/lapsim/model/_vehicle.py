@@ -19,6 +19,7 @@ import numpy as np
 
 from lapsim._io import atomic_write_text
 from lapsim.errors import VehicleError
+from lapsim.units import RPM
 
 __all__ = [
     "Chassis",
@@ -33,7 +34,6 @@ __all__ = [
 
 EXAMPLE_VEHICLE = Path(__file__).resolve().parents[1] / "data" / "touring_car.toml"
 
-RPM = 2.0 * math.pi / 60.0  # rad/s per rpm
 DRIVES = ("FWD", "RWD", "AWD")
 MAX_GEARS = 6           # the FMU interface has six gear slots
 MAX_TABLE_POINTS = 16   # ... and a 16-point full-load torque table

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from lapsim.reporting._html import new_figure
+from lapsim.units import G0
 
-G = 9.80665
 
 
 def lap_figure(results, title: str = ""):
@@ -14,7 +14,7 @@ def lap_figure(results, title: str = ""):
     for result in results:
         table = result.table
         speed_axis.plot(table["s"], table["v"] * 3.6, lw=1.2, label=f"{result.method}: {result.lap_time:.2f} s")
-        gg_axis.plot(table["a_y"] / G, table["a_x"] / G, ".", ms=1.5, alpha=0.6, label=result.method)
+        gg_axis.plot(table["a_y"] / G0, table["a_x"] / G0, ".", ms=1.5, alpha=0.6, label=result.method)
     speed_axis.set_xlabel("distance [m]")
     speed_axis.set_ylabel("speed [km/h]")
     speed_axis.grid(alpha=0.3)

@@ -43,9 +43,8 @@ import pandas as pd
 
 from lapsim._io import atomic_write_bytes, atomic_write_text
 from lapsim.errors import LapsimError
+from lapsim.units import G0, KMH
 
-KMH = 3.6
-G0 = 9.80665            # m/s^2 per g (the loggers' g)
 DPI = 110
 
 MEASURED_COLOR = "black"
@@ -171,7 +170,7 @@ def write_html(path: str | os.PathLike, text: str) -> Path:
 
 # ============================================================================ figures
 def _markers(distance, speed):
-    from lapsim.analysis._compare import braking_points_and_apexes
+    from lapsim.analysis import braking_points_and_apexes
     return braking_points_and_apexes(np.asarray(distance), np.asarray(speed))
 
 
@@ -229,7 +228,7 @@ def _path_xy(comparison, track=None):
     if "latitude" in a and "longitude" in a:
         lat, lon = a["latitude"].to_numpy(), a["longitude"].to_numpy()
         if np.isfinite(lat).all() and np.isfinite(lon).all():
-            from lapsim.model._track import local_tangent_plane
+            from lapsim.model import local_tangent_plane
             x, y = local_tangent_plane(lat, lon)
             return np.asarray(x), np.asarray(y), "logged GPS (tangent plane)"
     if track is not None and getattr(track, "x", None) is not None and getattr(track, "y", None) is not None:

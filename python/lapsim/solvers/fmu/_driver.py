@@ -15,12 +15,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from lapsim.build._fmu_build import EXTENDED_MODEL, default_fmu_path
+from lapsim.build import EXTENDED_MODEL, default_fmu_path
 from lapsim.errors import LapsimError
 from lapsim.solvers.fmu._runtime import CarFmu, fmu_parameters
 
 if TYPE_CHECKING:
-    from lapsim.solvers.qss._solver import LapResult
+    from lapsim.solvers.qss import LapResult
 
 CONTROL_STEP = 0.01  # s; the control loop runs at 100 Hz
 
@@ -142,7 +142,7 @@ def braking_curve(track, vehicle) -> np.ndarray:
     forward pass is grip-limited only; a real car at full throttle stays under it until it
     must brake, which is when the driver starts to follow it.
     """
-    from lapsim.solvers.qss._solver import solve_qss
+    from lapsim.solvers.qss import solve_qss
 
     effects = {k: v for k, v in vehicle.effects.items() if k not in _FORWARD_ONLY_EFFECTS}
     unlimited = vehicle.with_params(
@@ -226,7 +226,7 @@ def drive_lap(track, vehicle, fmu: CarFmu | None = None, *, v0: float | None = N
     The start speed is the quasi-steady lap's speed at s = 0, so a closed lap starts as it
     ends. The ExtendedCar FMU is used when the vehicle has effects, else the base car.
     """
-    from lapsim.solvers.qss._solver import LapResult, solve_qss
+    from lapsim.solvers.qss import LapResult, solve_qss
 
     plan = _Plan(track, vehicle)
     extended = bool(vehicle.effects)

@@ -20,9 +20,8 @@ from typing import Mapping
 
 import numpy as np
 
-from lapsim.build._fmu_build import default_fmu_path, fmu_source_hash
+from lapsim.build import LIBRARY_NAME, MODELICA_DIR, default_fmu_path, fmu_source_hash, source_hash
 from lapsim.errors import FmuError
-from lapsim.build._modelica import LIBRARY_NAME, MODELICA_DIR, source_hash
 
 N_GEARS = 6
 N_TABLE = 16

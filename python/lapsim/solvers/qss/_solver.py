@@ -91,7 +91,7 @@ import numpy as np
 import pandas as pd
 
 from lapsim.errors import LapsimError, TrackError, VehicleError
-from lapsim.model._vehicle import EFFECT_LIMITS, EFFECT_PARAMETERS  # one table of effects and their bounds
+from lapsim.model import EFFECT_LIMITS, EFFECT_PARAMETERS  # one table of effects and their bounds
 
 __all__ = ["LapResult", "BatchResult", "solve_qss", "qss_batch", "release_buffers",
            "EFFECT_PARAMETERS", "FLOAT_FIELDS"]

@@ -1,0 +1,125 @@
+"""The package's shape: what imports what, and that the runtime runs without the compiler."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "python" / "lapsim"
+MODULES = sorted(PACKAGE.rglob("*.py"))
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _subpackage(module: str) -> str:
+    """The public face that owns a module: ``lapsim.solvers.qss._solver`` -> ``lapsim.solvers.qss``."""
+    parts = module.split(".")
+    for i, part in enumerate(parts):
+        if part.startswith("_") and not part.startswith("__"):
+            return ".".join(parts[:i])
+    return module
+
+
+def _imports(path: Path, top_level_only: bool):
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    nodes = tree.body if top_level_only else ast.walk(tree)
+    for node in nodes:
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            yield node.module, [a.name for a in node.names], node.lineno
+        elif isinstance(node, ast.ImportFrom) and node.level:
+            package = _module_name(path) if path.name == "__init__.py" else _module_name(path).rsplit(".", 1)[0]
+            base = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
+            yield (f"{base}.{node.module}" if node.module else base), [a.name for a in node.names], node.lineno
+        elif isinstance(node, ast.Import):
+            for alias in node.names:
+                yield alias.name, [], node.lineno
+
+
+def test_no_module_reaches_into_another_subpackage_private_parts():
+    offences = []
+    for path in MODULES:
+        owner = _subpackage(_module_name(path))
+        for module, names, line in _imports(path, top_level_only=False):
+            if not module.startswith("lapsim"):
+                continue
+            target = _subpackage(module)
+            if target != owner and target != "lapsim" and module != target:
+                offences.append(f"{path.relative_to(PACKAGE)}:{line} imports private module {module}")
+            if target != owner:
+                offences += [f"{path.relative_to(PACKAGE)}:{line} imports private name {module}.{n}"
+                             for n in names if n.startswith("_") and n != "__version__"]
+    assert offences == []
+
+
+def test_subpackages_import_each_other_without_cycles():
+    graph: dict[str, set[str]] = {}
+    for path in MODULES:
+        owner = _subpackage(_module_name(path))
+        for module, _, _ in _imports(path, top_level_only=True):
+            if module.startswith("lapsim.") and _subpackage(module) != owner:
+                graph.setdefault(owner, set()).add(_subpackage(module))
+    state: dict[str, int] = {}
+
+    def visit(node, trail):
+        if state.get(node) == 1:
+            raise AssertionError("import cycle: " + " -> ".join(trail + [node]))
+        if state.get(node) == 2:
+            return
+        state[node] = 1
+        for nxt in sorted(graph.get(node, ())):
+            visit(nxt, trail + [node])
+        state[node] = 2
+
+    for node in sorted(graph):
+        visit(node, [])
+
+
+# Verifies the claim that a user who only runs FMUs does not need pymoca or casadi: the
+# compiler's packages are made unimportable, then a QSS lap and an FMU driver lap are run.
+_WITHOUT_COMPILER = textwrap.dedent("""
+    import importlib.abc, sys
+    class NoCompiler(importlib.abc.MetaPathFinder):
+        def find_spec(self, name, path, target=None):
+            if name.split(".")[0] in ("casadi", "pymoca"):
+                raise ImportError(f"No module named {name!r}", name=name)
+    sys.meta_path.insert(0, NoCompiler())
+    from lapsim.model import EXAMPLE_TRACK, EXAMPLE_VEHICLE, load_track, load_vehicle
+    from lapsim.solvers.qss import solve_qss
+    from lapsim.solvers.fmu import drive_lap
+    import lapsim.calibrate, lapsim.logs, lapsim.reporting, lapsim.analysis, lapsim.identify, lapsim.cli
+    track, car = load_track(EXAMPLE_TRACK), load_vehicle(EXAMPLE_VEHICLE)
+    qss, fmu = solve_qss(track, car), drive_lap(track, car)
+    loaded = sorted(m for m in sys.modules if m.split(".")[0] in ("casadi", "pymoca"))
+    print(f"{qss.lap_time:.6f} {fmu.lap_time:.6f} {loaded}")
+""")
+
+
+@pytest.mark.slow
+def test_runtime_laps_without_pymoca_and_casadi():
+    done = subprocess.run([sys.executable, "-c", _WITHOUT_COMPILER], capture_output=True, text=True,
+                          timeout=300, cwd=PACKAGE.parents[1])
+    assert done.returncode == 0, done.stderr
+    qss_time, fmu_time, loaded = done.stdout.split(maxsplit=2)
+    assert loaded.strip() == "[]"
+    assert abs(float(fmu_time) / float(qss_time) - 1.0) < 0.01
+
+
+def test_building_without_the_compiler_is_a_one_line_error():
+    script = _WITHOUT_COMPILER.split("from lapsim.model")[0] + textwrap.dedent("""
+        import sys
+        from lapsim.cli import main
+        sys.exit(main(["build-fmu", "--out", "/tmp/never-written.fmu"]))
+    """)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
+                          cwd=PACKAGE.parents[1])
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "build extra" in lines[0] and "Traceback" not in done.stderr
