@@ -8,6 +8,7 @@ from ._compare import (
     compare_lap,
     measured_on_grid,
     speed_rmse_batch,
+    weighted_rmse,
 )
 from ._synth import NOISELESS, SensorModel, synthesize, write_synthetic_log
 
@@ -20,5 +21,6 @@ __all__ = [
     "measured_on_grid",
     "speed_rmse_batch",
     "synthesize",
+    "weighted_rmse",
     "write_synthetic_log",
 ]

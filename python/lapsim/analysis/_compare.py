@@ -188,8 +188,15 @@ def _cell_widths(x: np.ndarray) -> np.ndarray:
     return w
 
 
-def _rmse(err: np.ndarray, w: np.ndarray) -> float:
-    return float(np.sqrt(np.sum(w * err * err) / np.sum(w)))
+def weighted_rmse(error, weights) -> float:
+    """``sqrt(sum_j w_j e_j^2 / sum_j w_j)``: the one RMSE of lapsim (batched: :func:`speed_rmse_batch`).
+
+    With the time-step weights ``w_j = ds / v_j`` of :func:`measured_on_grid` it is the RMSE over
+    time, as the logger sampled it, not over distance.
+    """
+    error = np.asarray(error, float)
+    weights = np.asarray(weights, float)
+    return float(np.sqrt(np.sum(weights * error * error) / np.sum(weights)))
 
 
 # ----------------------------------------------------------------------------- compare_lap
@@ -232,8 +239,8 @@ def compare_lap(lap, simulated, *, sectors: int | Sequence[float] = 3, ds: float
         "lap_time_measured_s": lt_m,
         "lap_time_simulated_s": lt_s,
         "lap_time_error_pct": 100.0 * (lt_s - lt_m) / lt_m,
-        "speed_rmse_kmh": KMH * _rmse(err, weight),
-        "speed_rmse_unweighted_kmh": KMH * _rmse(err, cell),
+        "speed_rmse_kmh": KMH * weighted_rmse(err, weight),
+        "speed_rmse_unweighted_kmh": KMH * weighted_rmse(err, cell),
         "max_speed_error_kmh": KMH * float(err[i_max]),
         "max_speed_error_at_m": float(x[i_max]),
         "min_speed_error_kmh": KMH * float(err[i_min]),

@@ -19,7 +19,6 @@ from ._estimate import (
     calibrate,
     canonical_name,
     check_param_names,
-    correlation_length,
     parse_range,
     report_html,
     resolve_ranges,
@@ -27,6 +26,7 @@ from ._estimate import (
     tradeoffs,
     train_test_checks,
 )
+from ._lsq import Covariance, correlation_length, covariance, fd_jacobian
 from ._diagnose import candidates_figure, diagnose, diagnosis_html, laps_on_grid, track_with_log_elevation
 
 __all__ = [
@@ -41,11 +41,14 @@ __all__ = [
     "check_param_names",
     "chunk_bounds",
     "coded_design",
+    "Covariance",
     "correlation_length",
+    "covariance",
     "density_estimate",
     "diagnose",
     "diagnosis_html",
     "explore",
+    "fd_jacobian",
     "laps_on_grid",
     "lower_boundary",
     "olhs_design",

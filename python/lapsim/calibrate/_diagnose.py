@@ -31,16 +31,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import least_squares
 
-from lapsim.analysis import compare_lap, measured_on_grid
+from lapsim.analysis import compare_lap, measured_on_grid, weighted_rmse
+from lapsim.calibrate import _lsq as lsq
 from lapsim.errors import LapsimError
 from lapsim.solvers.qss import qss_batch
+from lapsim.units import KMH
 
 BASE_PARAMETERS = ("friction_coefficient", "drag_coefficient")
 MIN_GAIN = 0.25  # a candidate must cut the held-out RMSE by at least this fraction
 NOISE_FACTOR = 1.6  # base held-out RMSE within this factor of the noise floor: nothing to explain
-CORRELATION_LENGTH_M = 25.0  # speed residuals along a lap are correlated over about this distance
 
 
 @dataclass(frozen=True)
@@ -190,8 +190,7 @@ def _residuals(speeds, measured: list[Measured]) -> np.ndarray:
 
 def weighted_rmse_kmh(speed, measured: Measured, mask=None) -> float:
     mask = measured.mask if mask is None else mask
-    w = measured.weights[mask]
-    return float(3.6 * np.sqrt(np.sum(w * (speed[mask] - measured.speed[mask]) ** 2) / np.sum(w)))
+    return KMH * weighted_rmse(speed[mask] - measured.speed[mask], measured.weights[mask])
 
 
 def fit(track, vehicle, parameters: list[Parameter], training: list[Measured]):
@@ -204,55 +203,28 @@ def fit(track, vehicle, parameters: list[Parameter], training: list[Measured]):
     upper = np.array([p.to_fit(p.high) for p in parameters])
     steps = np.maximum(1e-3 * np.abs(upper - lower), 1e-6)
 
-    def values(xs):  # (k, n) fit-space rows -> qss params
-        return {p.key: p.from_fit(xs[:, i]) for i, p in enumerate(parameters)}
+    def batch(xs):  # (k, p) fit-space rows -> (k, n) stacked residual rows
+        return _residuals(_speeds(track, vehicle, {p.key: p.from_fit(xs[:, i]) for i, p in enumerate(parameters)}),
+                          training)
 
-    cache = {}
-
-    def evaluate(x):
-        key = tuple(np.round(x, 12))
-        if key not in cache:
-            # the point and its forward-difference neighbours in one vectorised call
-            rows = np.vstack([x] + [x + np.eye(len(x))[i] * _step(x, i, steps, upper) for i in range(len(x))])
-            residuals = _residuals(_speeds(track, vehicle, values(rows)), training)
-            cache.clear()
-            cache[key] = (rows, residuals)
-        return cache[key]
-
-    def fun(x):
-        return evaluate(x)[1][0]
-
-    def jac(x):
-        rows, residuals = evaluate(x)
-        return np.stack([(residuals[i + 1] - residuals[0]) / (rows[i + 1, i] - x[i]) for i in range(len(x))], axis=1)
-
-    solution = least_squares(fun, np.clip(x0, lower, upper), jac=jac, bounds=(lower, upper), x_scale=steps * 1e3,
-                             xtol=1e-8, ftol=1e-10, max_nfev=60)
+    solution = lsq.refine(batch, x0, lower, upper, step=steps, x_scale=steps * 1e3, max_nfev=60,
+                          xtol=1e-8, ftol=1e-10, gtol=1e-10)
     fitted = {p.key: float(p.from_fit(solution.x[i])) for i, p in enumerate(parameters)}
     uncertainty = _uncertainty(solution, parameters, training, track)
     return fitted, uncertainty
 
 
-def _step(x, i, steps, upper):
-    return -steps[i] if x[i] + steps[i] > upper[i] else steps[i]
-
-
 def _uncertainty(solution, parameters, training, track) -> dict[str, float]:
-    """1-sigma from (J^T J)^-1 s^2 with an effective sample count for correlated residuals."""
-    J = solution.jac
-    n_points = sum(int(m.mask.sum()) for m in training)
-    n_eff = max(n_points * track.ds / CORRELATION_LENGTH_M, len(parameters) + 1)
-    weight_sum = sum(float(m.weights[m.mask].sum()) for m in training)
-    # the residuals carry sqrt(w); per-point variance in the weighted metric:
-    s2 = 2.0 * solution.cost / weight_sum
-    info = J.T @ J / weight_sum * n_eff
-    try:
-        cov_fit = np.linalg.inv(info) * s2
-    except np.linalg.LinAlgError:
-        return {p.key: math.inf for p in parameters}
+    """1-sigma from :func:`._lsq.covariance`, with n_eff from the residual's correlation length."""
+    residual = solution.fun                                    # stacked sqrt(w) (v_sim - v_meas)
+    weights = np.concatenate([np.sqrt(m.weights[m.mask]) for m in training])
+    error = residual / np.where(weights > 0, weights, 1.0)     # plain speed error, m/s
+    length = float(residual.size * track.ds)                   # of the fitted points, all laps
+    n_eff = float(min(residual.size, max(length / lsq.correlation_length(error, track.ds), len(parameters) + 1.0)))
+    cov = lsq.covariance(solution.jac, residual, n_eff).cov
     out = {}
     for i, p in enumerate(parameters):
-        sigma = math.sqrt(max(cov_fit[i, i], 0.0))
+        sigma = math.sqrt(max(cov[i, i], 0.0)) if np.isfinite(cov[i, i]) else math.inf
         value = p.from_fit(solution.x[i])
         out[p.key] = float(value * math.log(10) * sigma) if p.log else float(sigma)
     return out
@@ -316,7 +288,7 @@ def _phases(track, measured: Measured, speed: np.ndarray) -> tuple[list[dict], l
         minima[max(i - window, 0): i + window + 1] = True
     braking = accel < -2.0
     labels = np.where(minima, "apex", np.where(braking, "braking", np.where(curved, "traction", "straight")))
-    error = (speed - v) * 3.6
+    error = (speed - v) * KMH
     phases = []
     for name in ("braking", "apex", "traction", "straight"):
         rows = labels == name
@@ -326,7 +298,7 @@ def _phases(track, measured: Measured, speed: np.ndarray) -> tuple[list[dict], l
                 "phase": name,
                 "share_of_time": float(w.sum() / measured.weights.sum()),
                 "mean_error_kmh": float(np.sum(w * error[rows]) / w.sum()),
-                "rmse_kmh": float(np.sqrt(np.sum(w * error[rows] ** 2) / w.sum())),
+                "rmse_kmh": weighted_rmse(error[rows], w),
             })
     size = max(int(round(100.0 / track.ds)), 1)
     windows = []
@@ -367,7 +339,7 @@ def noise_floor_kmh(measured: list[Measured]) -> float:
         for j in range(i + 1, len(measured)):
             a, b = measured[i], measured[j]
             w = 0.5 * (a.weights + b.weights)
-            values.append(3.6 * np.sqrt(np.sum(w * (a.speed - b.speed) ** 2) / np.sum(w)) / math.sqrt(2.0))
+            values.append(KMH * weighted_rmse(a.speed - b.speed, w) / math.sqrt(2.0))
     return float(np.mean(values))
 
 
@@ -553,8 +525,8 @@ def residual_figure(track, measured: Measured, before, after, cause: str):
     fig = new_figure(figsize=(11, 3.8))
     ax = fig.add_subplot(111)
     ax.axhline(0, color="black", lw=0.8)
-    ax.plot(track.s, (before - measured.speed) * 3.6, lw=1, color="0.5", label="base model (calibrated)")
-    ax.plot(track.s, (after - measured.speed) * 3.6, lw=1, color="tab:red", label=f"with {cause}")
+    ax.plot(track.s, (before - measured.speed) * KMH, lw=1, color="0.5", label="base model (calibrated)")
+    ax.plot(track.s, (after - measured.speed) * KMH, lw=1, color="tab:red", label=f"with {cause}")
     ax.set_xlabel("distance [m]")
     ax.set_ylabel("sim - measured [km/h]")
     ax.legend(loc="upper right", fontsize=8)

@@ -60,6 +60,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from lapsim.calibrate import _lsq as lsq
 from lapsim.errors import EstimationError, LapsimError
 from lapsim.units import KMH
 
@@ -244,42 +245,17 @@ def _to_params(names, ranges, Z) -> dict[str, np.ndarray]:
     return {k: ranges[k][0] + Z[:, j] * (ranges[k][1] - ranges[k][0]) for j, k in enumerate(names)}
 
 
-def fd_jacobian(objective: Objective, names, ranges, z: np.ndarray, step: float = FD_STEP) -> np.ndarray:
-    """(n_points, p) Jacobian of the weighted residuals in z, one qss_batch of 2p perturbed sets."""
-    p = len(names)
-    up = np.minimum(z + step, 1.0)
-    down = np.maximum(z - step, 0.0)
-    Z = np.repeat(z[None, :], 2 * p, axis=0)
-    for j in range(p):
-        Z[2 * j, j] = up[j]
-        Z[2 * j + 1, j] = down[j]
-    R = objective.residuals(_to_params(names, ranges, Z))
-    J = np.empty((R.shape[1], p))
-    for j in range(p):
-        J[:, j] = (R[2 * j] - R[2 * j + 1]) / (up[j] - down[j])
-    return J
-
-
 def refine(objective: Objective, names, ranges, starts: Mapping[str, Mapping[str, float]], *,
            step: float = FD_STEP, max_nfev: int = 100) -> Refinement:
     """Bounded least squares from each start; the lowest final cost wins (first on ties)."""
-    from scipy.optimize import least_squares
-
     lo = np.array([ranges[k][0] for k in names])
     width = np.array([ranges[k][1] - ranges[k][0] for k in names])
-
-    def fun(z):
-        return objective.residuals(_to_params(names, ranges, z))[0]
-
-    def jac(z):
-        return fd_jacobian(objective, names, ranges, np.asarray(z, float), step)
-
+    batch = _batch_residuals(objective, names, ranges)
     best = None
     record: dict[str, dict] = {}
     for label, start in starts.items():
         z0 = np.clip((np.array([start[k] for k in names]) - lo) / width, 0.0, 1.0)
-        sol = least_squares(fun, z0, jac=jac, bounds=(0.0, 1.0), method="trf", x_scale=1.0,
-                            ftol=1e-10, xtol=1e-10, gtol=1e-10, max_nfev=max_nfev)
+        sol = lsq.refine(batch, z0, np.zeros(len(names)), np.ones(len(names)), step=step, max_nfev=max_nfev)
         rmse = float(np.sqrt(2.0 * sol.cost))
         values = {k: float(lo[j] + sol.x[j] * width[j]) for j, k in enumerate(names)}
         record[label] = {"start": {k: float(start[k]) for k in names}, "values": values,
@@ -291,21 +267,12 @@ def refine(objective: Objective, names, ranges, starts: Mapping[str, Mapping[str
                       starts=record, success=bool(sol.success), message=str(sol.message))
 
 
+def _batch_residuals(objective: Objective, names, ranges):
+    """Residual rows of range-normalised points ``Z`` (k, p): the batch function of :mod:`._lsq`."""
+    return lambda Z: objective.residuals(_to_params(names, ranges, Z))
+
+
 # ============================================================================ uncertainty
-def correlation_length(residual: np.ndarray, ds: float) -> float:
-    """Integral correlation length [m] of a residual along the (circular) grid."""
-    e = np.asarray(residual, float) - float(np.mean(residual))
-    n = e.size
-    if n < 3 or not np.any(e):
-        return float(ds)
-    f = np.fft.rfft(e, 2 * n)
-    ac = np.fft.irfft(f * np.conj(f))[:n]
-    ac = ac / ac[0]
-    below = np.nonzero(ac <= 0.0)[0]
-    k0 = int(below[0]) if below.size else n
-    return float(ds * max(1.0, 1.0 + 2.0 * float(np.sum(ac[1:k0]))))
-
-
 @dataclass
 class Uncertainty:
     sd: dict[str, float]
@@ -329,31 +296,18 @@ def uncertainty(objective: Objective, names, ranges, values: Mapping[str, float]
     width = np.array([ranges[k][1] - ranges[k][0] for k in names])
     x = np.array([values[k] for k in names])
     z = (x - lo) / width
-    r = objective.residuals(_to_params(names, ranges, z))[0]
-    Jz = fd_jacobian(objective, names, ranges, z, step)
-    J = Jz / width                                        # d r / d p
+    batch = _batch_residuals(objective, names, ranges)
+    r = batch(z[None, :])[0]
+    J = lsq.fd_jacobian(batch, z, step, np.zeros(p), np.ones(p)) / width   # d r / d p
     rmse = float(np.sqrt(np.sum(r * r)))
     ds = float(objective.track.ds)
     e = r / np.where(objective.sqrt_w > 0, objective.sqrt_w, 1.0)   # plain speed error, m/s
-    lc = correlation_length(e, ds)
+    lc = lsq.correlation_length(e, ds)
     n = r.size
     n_eff = float(min(n, max(objective.length / lc, p + 1.0)))
-    s2 = rmse ** 2 / max(n_eff - p, 1.0)
-    JtJ = J.T @ J
-    evals, evecs = np.linalg.eigh(JtJ)
-    tiny = evals <= 1e-12 * max(float(evals.max()), 1e-300)
-    deficient: list[str] = []
-    if tiny.any():
-        for v in evecs[:, tiny].T:
-            deficient += [names[i] for i in np.nonzero(np.abs(v) > 0.3)[0] if names[i] not in deficient]
-        inv = np.full((p, p), np.inf)
-        keep = ~np.isin(np.arange(p), [names.index(d) for d in deficient])
-        if keep.any():
-            sub = np.linalg.inv(JtJ[np.ix_(keep, keep)])
-            inv[np.ix_(keep, keep)] = sub
-    else:
-        inv = np.linalg.inv(JtJ)
-    cov = s2 * inv
+    solved = lsq.covariance(J, r, n_eff)
+    cov, inv = solved.cov, solved.information_inverse
+    deficient = [names[i] for i in solved.rank_deficient]
     sd = np.sqrt(np.diag(cov))
     # cross-check: sector-robust (sandwich) covariance, sectors of ~SECTOR_M as independent clusters
     n_sec = int(min(60, max(8, round(objective.length / SECTOR_M))))
