@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import math
-import sys
-import types
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -248,7 +246,7 @@ def test_motec_round_trip(tmp_path, session):
     assert log.metadata["format"] == "motec"
     assert log.metadata["venue"] == "Circle" and log.metadata["driver"] == "Me"
     assert log.metadata["sample_rate_hz"] == 20.0
-    assert log.metadata["workbook"] == "" or "workbook" in log.metadata
+    assert log.metadata["workbook"] == ""      # written empty, read back as the empty string
     assert log.metadata["beacon_markers_s"] == pytest.approx(ends, abs=5e-4)
     assert log.sources["speed"][0] == "Ground Speed"
     assert_channels_close(log, df, MOTEC_CHANNELS)
@@ -593,18 +591,16 @@ class _FakeTrack:
 
 @pytest.fixture
 def fake_track_module(monkeypatch):
+    """Replace the track constructors that lapsim.logs uses, and record what they are given."""
     calls = {}
-    mod = types.ModuleType("lapsim.model._track")
 
     def track_from_latlon(lat, lon, altitude_m=None, *, ds=1.0, smoothing=None, name=""):
         calls.update(lat=np.asarray(lat), lon=np.asarray(lon), altitude=altitude_m, ds=ds, name=name)
         return "gps-track"
 
-    mod.Track = _FakeTrack
-    mod.track_from_latlon = track_from_latlon
-    monkeypatch.setitem(sys.modules, "lapsim.model._track", mod)
-    import lapsim
-    monkeypatch.setattr(lapsim, "track", mod, raising=False)
+    import lapsim.logs._laps as laps_module
+    monkeypatch.setattr(laps_module, "Track", _FakeTrack)
+    monkeypatch.setattr(laps_module, "track_from_latlon", track_from_latlon)
     return calls
 
 

@@ -38,10 +38,10 @@ import numpy as np
 import pandas as pd
 
 from lapsim.errors import LogError
+from lapsim.model import Track, track_from_latlon
 
 if TYPE_CHECKING:  # pragma: no cover
     from lapsim.logs._read import Log
-    from lapsim.model import Track
 
 __all__ = [
     "Lap",
@@ -440,8 +440,6 @@ def track_from_log(lap: Lap, ds: float = 1.0, *, name: str | None = None,
                and np.isfinite(data["latitude"].to_numpy(float)).all()
                and np.isfinite(data["longitude"].to_numpy(float)).all())
     if has_gps:
-        from lapsim.model import track_from_latlon  # lazy: track.py is optional for reading logs
-
         altitude = None
         if "altitude" in data and np.isfinite(data["altitude"].to_numpy(float)).all():
             altitude = data["altitude"].to_numpy(float)
@@ -452,8 +450,6 @@ def track_from_log(lap: Lap, ds: float = 1.0, *, name: str | None = None,
         present = ", ".join(c for c in data.columns)
         raise LogError(f"{src}: lap {lap.number}: no GPS position and no {' / '.join(repr(m) for m in missing)} "
                        f"channel to build a track (lap has: {present})")
-    from lapsim.model import Track  # lazy
-
     d, keep = _increasing(lap)
     length = float(d[-1])
     n = max(int(round(length / ds)), 3)
