@@ -334,7 +334,7 @@ def test_cli_synthetic_log_against_its_own_track(tmp_path, track, base, capsys):
 
 
 def test_cli_fmu_method_uses_driver_drive_lap(tmp_path, track, base, capsys, monkeypatch):
-    import lapsim.solvers.fmu._driver
+    import lapsim.solvers.fmu  # the CLI takes drive_lap from the public face
 
     calls = []
 
@@ -343,7 +343,7 @@ def test_cli_fmu_method_uses_driver_drive_lap(tmp_path, track, base, capsys, mon
         sk, tk, vk, _, _ = time_samples(base, track, rate=50.0)
         return LapResult(lap_time=base.lap_time, table=pd.DataFrame({"t": tk, "s": sk, "v": vk}), method="fmu")
 
-    monkeypatch.setattr(lapsim.solvers.fmu._driver, "drive_lap", fake_drive_lap, raising=False)
+    monkeypatch.setattr(lapsim.solvers.fmu, "drive_lap", fake_drive_lap)
     log = write_synthetic_log(tmp_path / "synthetic.csv", base, track, gps=False)
     metrics = tmp_path / "m.json"
     code, out, err = run_cli(["compare", "--log", log, "--vehicle", EXAMPLE_VEHICLE, "--track", EXAMPLE_TRACK,
@@ -356,9 +356,9 @@ def test_cli_fmu_method_uses_driver_drive_lap(tmp_path, track, base, capsys, mon
 
 
 def test_cli_fmu_method_without_drive_lap_is_a_clear_error(tmp_path, track, base, capsys, monkeypatch):
-    import lapsim.solvers.fmu._driver
+    import lapsim.solvers.fmu
 
-    monkeypatch.delattr(lapsim.solvers.fmu._driver, "drive_lap", raising=False)
+    monkeypatch.delattr(lapsim.solvers.fmu, "drive_lap")
     log = write_synthetic_log(tmp_path / "synthetic.csv", base, track, gps=False)
     code, out, err = run_cli(["compare", "--log", log, "--vehicle", EXAMPLE_VEHICLE, "--track", EXAMPLE_TRACK,
                               "--method", "fmu", "--report", tmp_path / "r.html"], capsys)

@@ -138,7 +138,7 @@ def _cmd_compare(args) -> int:
         try:
             from lapsim.solvers.fmu import drive_lap
         except ImportError:
-            raise LapsimError("--method fmu needs lapsim.solvers.fmu._driver.drive_lap, which this installation does not "
+            raise LapsimError("--method fmu needs lapsim.solvers.fmu.drive_lap, which this installation does not "
                               "have yet; use --method qss") from None
         simulated = drive_lap(track, vehicle)
     else:
