@@ -167,6 +167,143 @@ def _cmd_compare(args) -> int:
     return 0
 
 
+def _check_outputs_not_inputs(inputs, outputs) -> None:
+    """Refuse an output option naming one of the run's input files (given as option_name=path dicts)."""
+    from pathlib import Path
+
+    given = {Path(p).resolve(): name for name, paths in inputs.items() for p in paths if p}
+    for name, path in outputs.items():
+        if path and Path(path).resolve() in given:
+            raise LapsimError(f"--{name.replace('_', '-')} {path} is the {given[Path(path).resolve()]} input: "
+                              f"choose another output file")
+
+
+def _cmd_corners(args) -> int:
+    from pathlib import Path
+
+    from .corners import corner_report, corner_map_figure, corners_html, load_corner_names
+    from .logdata import read_log, split_laps, select_lap
+    from .qss import solve_qss
+    from .report import figure_png
+    from .vehicle import load_vehicle
+
+    _check_ds(args.ds)
+    which = _lap_choice(args.lap, allow_all=True)
+    outputs = dict(json=args.json, report=args.report, csv=args.csv, map_plot=args.map_plot)
+    _check_distinct_outputs(**outputs)
+    _check_outputs_not_inputs({"--log": args.log, "--vehicle": [args.vehicle], "--track": [args.track],
+                               "--names": [args.names]}, outputs)
+    names = load_corner_names(args.names) if args.names else {}
+    laps = []
+    for path in args.log:
+        log = read_log(path)
+        laps += split_laps(log) if which == "all" else [select_lap(log, which)]
+    if not laps:
+        raise LapsimError(f"{', '.join(map(str, args.log))}: no complete lap")
+    reference = min(range(len(laps)), key=lambda i: laps[i].lap_time)
+    vehicle = load_vehicle(args.vehicle)
+    track, track_source = _track_for(args, laps[reference])
+    simulated = solve_qss(track, vehicle)
+    report = corner_report(laps, simulated, track, reference=reference, ds=args.ds, names=names,
+                           min_drop_kmh=args.min_drop)
+
+    # everything is rendered before the first file is written: a failure writes nothing
+    doc = report.to_json()
+    doc["inputs"] = {"logs": [str(p) for p in args.log], "lap": args.lap, "vehicle": str(args.vehicle),
+                     "track": track_source, "names": str(args.names) if args.names else None}
+    json_text = json.dumps(doc, indent=2) + "\n"
+    csv_text = report.csv_table().to_csv(index=False) if args.csv else None
+    page = None
+    if args.report:
+        title = f"Corners: {vehicle.name} against {', '.join(Path(p).name for p in args.log)}"
+        page = corners_html(report, track, title=title, parameters={
+            "logs": ", ".join(map(str, args.log)), "laps": args.lap, "vehicle file": str(args.vehicle),
+            "track source": track_source, "grid step ds [m]": args.ds})
+    png = figure_png(corner_map_figure(report, track)) if args.map_plot and len(report.reference_lap.zones) else None
+    if args.map_plot and png is None:
+        raise LapsimError("--map-plot: the lap has no corner to draw")
+    _write_outputs([(args.json, json_text), (args.csv, csv_text), (args.report, page), (args.map_plot, png)])
+    ref = report.reference_lap
+    print(f"lap {ref.lap}: {len(ref.zones)} corners, measured {ref.lap_time_measured:.3f} s, "
+          f"simulated {ref.lap_time_simulated:.3f} s")
+    for row in ref.table.itertuples():
+        label = f"{row.number}" + (f" {row.name}" if row.name else "")
+        print(f"corner {label}: apex {row.apex_speed_measured_kmh:.1f} / {row.apex_speed_simulated_kmh:.1f} km/h, "
+              f"time {row.time_measured_s:.3f} / {row.time_simulated_s:.3f} s, delta {row.time_delta_s:+.3f} s")
+    if "best" in doc:
+        print(f"theoretical best lap: {doc['best']['theoretical_best_lap_s']:.3f} s")
+    for note in report.notes:
+        print(f"note: {note}", file=sys.stderr)
+    return 0
+
+
+def _circuit_source(path, ds: float):
+    """(track, logged lap or None, name) of a circuit given as a track file or as a log."""
+    from pathlib import Path
+
+    from .errors import TrackError
+    from .logdata import read_log, select_lap, track_from_log
+    from .track import load_track
+
+    try:
+        track = load_track(path)
+        return track.resampled(ds), None, track.name or Path(path).stem
+    except TrackError as track_error:
+        try:
+            lap = select_lap(read_log(path), "fastest")
+        except LapsimError as log_error:
+            raise LapsimError(f"{path}: neither a circuit file ({track_error}) nor a log ({log_error})") from None
+        return track_from_log(lap, ds=ds), lap, f"{Path(path).stem} lap {lap.number}"
+
+
+def _cmd_circuit(args) -> int:
+    from pathlib import Path
+
+    from .circuit import circuit_fingerprint, closest_known, known_circuits, side_by_side
+    from .logdata import read_log, select_lap
+    from .track import load_track
+    from .vehicle import EXAMPLE_VEHICLE, load_vehicle
+
+    _check_ds(args.ds)
+    which = _lap_choice(args.lap)
+    _check_outputs_not_inputs({"--track": [args.track], "--log": [args.log], "--vehicle": [args.vehicle],
+                               "--compare": args.compare or []}, {"json": args.json})
+    vehicle = load_vehicle(args.vehicle or EXAMPLE_VEHICLE)
+    if args.track:
+        track = load_track(args.track)
+        main = circuit_fingerprint(track.resampled(args.ds), vehicle, name=track.name or Path(args.track).stem)
+        main_path = Path(args.track).resolve()
+    else:
+        lap = select_lap(read_log(args.log), which)
+        track, _ = _track_for(args, lap)
+        main = circuit_fingerprint(track, vehicle, lap=lap, name=f"{Path(args.log).stem} lap {lap.number}")
+        main_path = Path(args.log).resolve()
+    compared, seen = [], {main_path}
+    for path in args.compare or []:
+        seen.add(Path(path).resolve())
+        other_track, other_lap, other_name = _circuit_source(path, args.ds)
+        compared.append(circuit_fingerprint(other_track, vehicle, lap=other_lap, name=other_name))
+    bundled = []
+    for path in known_circuits():
+        if path.resolve() not in seen:
+            bundled_track = load_track(path)
+            bundled.append(circuit_fingerprint(bundled_track.resampled(args.ds), vehicle,
+                                               name=bundled_track.name or path.stem))
+    doc = dict(main)
+    doc["compared"] = compared
+    doc["known"] = [f["circuit"] for f in bundled + compared]
+    doc["closest_known"] = closest_known(main, bundled + compared)
+    _write_outputs([(args.json, json.dumps(doc, indent=2) + "\n")])
+    shown = [main, *compared]
+    for label, values in side_by_side(shown):
+        cells = [f"{v:.4g}" if isinstance(v, float) else str(v) for v in values]
+        print(f"{label}: " + " | ".join(cells))
+    closest = doc["closest_known"]
+    if closest["circuit"] is not None:
+        print(f"closest known circuit: {closest['circuit']} (distance {closest['distance']:.3g})")
+    return 0
+
+
 def _cmd_lap(args) -> int:
     from lapsim.model import load_track
     from lapsim.model import load_vehicle
@@ -535,6 +672,36 @@ def build_parser() -> argparse.ArgumentParser:
     ident.add_argument("--report", default=None, help="write an HTML report here (figures embedded)")
     ident.add_argument("--json", default=None, help="write every value, its source and uncertainty as JSON here")
     ident.set_defaults(run=_cmd_identify)
+
+    corners = commands.add_parser("corners", help="the lap corner by corner: braking point, entry, apex and exit "
+                                                   "speed, segment time, measured against simulated")
+    corners.add_argument("--log", required=True, action="append", help="logger export (repeat for several logs)")
+    corners.add_argument("--vehicle", required=True, help="vehicle TOML")
+    where = corners.add_mutually_exclusive_group()
+    where.add_argument("--track", default=None, help="circuit file (default: the circuit from the fastest lap)")
+    where.add_argument("--track-from-log", action="store_true", help="build the circuit from the log's GPS (default)")
+    corners.add_argument("--lap", default="all", help="'all' (default), 'fastest' or a lap number")
+    corners.add_argument("--names", default=None, help="TOML of corner names: 1 = \"T1\" ...")
+    corners.add_argument("--min-drop", type=float, default=8.0, help="least speed drop of a corner, km/h")
+    corners.add_argument("--ds", type=float, default=1.0, help="grid step, m")
+    corners.add_argument("--json", required=True, help="corner table JSON to write")
+    corners.add_argument("--report", default=None, help="HTML report to write (figures embedded)")
+    corners.add_argument("--csv", default=None, help="write every lap's corner table as CSV here")
+    corners.add_argument("--map-plot", default=None, help="write the corner map as PNG here")
+    corners.set_defaults(run=_cmd_corners)
+
+    circuit = commands.add_parser("circuit", help="what a circuit demands: phases, braking, corner speeds, top "
+                                                   "speed, lap-time sensitivity; the closest known circuit")
+    which = circuit.add_mutually_exclusive_group(required=True)
+    which.add_argument("--track", default=None, help="circuit file: fingerprint of the simulated lap")
+    which.add_argument("--log", default=None, help="logger export: fingerprint of the logged lap")
+    circuit.add_argument("--vehicle", default=None, help="vehicle TOML (default: the bundled touring car)")
+    circuit.add_argument("--lap", default="fastest", help="lap of --log: 'fastest' or a lap number")
+    circuit.add_argument("--compare", action="append", default=None,
+                         help="another circuit (file or log) to put side by side (repeatable)")
+    circuit.add_argument("--ds", type=float, default=1.0, help="grid step, m")
+    circuit.add_argument("--json", required=True, help="fingerprint JSON to write")
+    circuit.set_defaults(run=_cmd_circuit, track_from_log=False)
 
     return parser
 
