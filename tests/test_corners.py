@@ -340,3 +340,30 @@ def test_cli_bad_input_exit_2_one_line_files_unchanged(simulated_as_log, tmp_pat
     assert _digest(log) == before
     assert blocker.read_text() == "a file, not a folder\n"
     assert not out_dir.exists() or not any(out_dir.iterdir())
+
+
+@pytest.mark.skipif(not FUJI_2.exists(), reason=f"second Fuji log not found at {FUJI_DIR}")
+def test_other_laps_are_cut_at_the_same_places_on_the_ground(fuji):
+    """Lap 8's logged distance drifts against lap 7's by up to 10 m: its segment ends are matched
+    by GPS, so they lie across the track from lap 7's (the two lines a few metres apart)."""
+    from lapsim.track import local_tangent_plane
+
+    lap7, track, simulated, _ = fuji
+    lap8 = select_lap(read_log(FUJI_2), "fastest")
+    report = corner_report([lap7, lap8], simulated, track)
+    ref, other = report.laps
+    assert ref.lap == 7 and other.lap == 8
+
+    def ground(lc, idx):
+        a = lc.comparison.aligned
+        lat0, lon0 = float(ref.comparison.aligned["latitude"].iloc[0]), float(ref.comparison.aligned["longitude"].iloc[0])
+        e, n = local_tangent_plane(a["latitude"].to_numpy()[idx], a["longitude"].to_numpy()[idx], lat0, lon0)
+        return np.column_stack([e, n])
+
+    gap = np.hypot(*(ground(ref, ref.zones.exits) - ground(other, other.zones.exits)).T)
+    assert gap.max() < 5.0, gap
+    # by the share of the lap length alone the ends would be much further apart
+    share = np.rint(ref.zones.exits * (other.zones.n / ref.zones.n)).astype(int) % other.zones.n
+    by_share = np.hypot(*(ground(ref, ref.zones.exits) - ground(other, share)).T)
+    assert by_share.max() > 2 * gap.max(), (gap, by_share)
+    assert other.table["time_measured_s"].sum() == pytest.approx(lap8.lap_time, abs=0.05)

@@ -36,7 +36,8 @@ segment
     closed lap the segment of corner 1 starts at the last corner's exit and crosses the line
     (``start_m > end_m``); on an open track the first one starts at 0 and the last ends at L.
     The segment boundaries of the reference lap are used for every other trace: the
-    simulated lap and the other laps (there scaled by the ratio of the lap lengths).
+    simulated lap (on the same grid) and the other laps (moved by the ratio of the lap
+    lengths, then to the nearest point of the other lap's GPS path when both have GPS).
 
 Per corner and per trace (measured, simulated), inside the segment:
 
@@ -85,6 +86,7 @@ MAX_CORNER_RADIUS_M = 400.0  # a corner has a radius below this near its minimum
 CURVATURE_WINDOW_M = 75.0    # ... within this distance of the minimum
 EXIT_RECOVERY = 0.5          # exit: this share of the speed gained on the next straight
 BRAKE_ONSET_KMH = 1.0        # braking point: speed within this of the straight's top speed
+GPS_MATCH_WINDOW_M = 150.0   # other laps: corner points matched by GPS within this of the first guess
 
 CORNER_KEYS = ("number", "start_m", "end_m", "apex_m",
                "braking_point_measured_m", "braking_point_simulated_m",
@@ -332,15 +334,48 @@ def _lap_grid(comparison, track, closed: bool):
             a["time_measured"].to_numpy(float)[cut], a["time_simulated"].to_numpy(float)[cut], kappa[cut])
 
 
-def _zones_on(zones: CornerZones, n: int) -> CornerZones:
-    """The corners of one lap moved onto another lap's grid of ``n`` distinct points, by the share
-    of the lap length (the grids are uniform from 0 to each lap's own length)."""
+def _gps_xy(comparison, n: int, origin: tuple[float, float] | None):
+    """East, north [m] of a compared lap's first n grid points from its logged GPS, or None."""
+    from .track import local_tangent_plane
+
+    a = comparison.aligned
+    if "latitude" not in a or "longitude" not in a or origin is None:
+        return None
+    lat, lon = a["latitude"].to_numpy(float)[:n], a["longitude"].to_numpy(float)[:n]
+    if not (np.isfinite(lat).all() and np.isfinite(lon).all()):
+        return None
+    east, north = local_tangent_plane(lat, lon, *origin)
+    return np.column_stack([east, north])
+
+
+def _zones_on(zones: CornerZones, n: int, xy_from=None, xy_to=None) -> CornerZones:
+    """The corners of one lap moved onto another lap's grid of ``n`` distinct points.
+
+    First by the share of the lap length (both grids are uniform from 0 to each lap's own
+    length); then, when both laps have GPS positions, each point moves to the other lap's
+    point nearest to it within ``GPS_MATCH_WINDOW_M`` of that first guess: logged distances
+    drift against each other (up to 10 m at Fuji between two laps), which moves a quarter of a
+    second between segments at 150 km/h.
+    """
     steps_from = zones.n if zones.closed else zones.n - 1
     steps_to = n if zones.closed else n - 1
+    window = None
+    if xy_from is not None and xy_to is not None:
+        step_m = float(np.median(np.hypot(*np.diff(xy_to, axis=0).T))) or 1.0
+        window = max(1, int(round(GPS_MATCH_WINDOW_M / step_m)))
 
     def move(idx):
         at = np.rint(np.asarray(idx, float) * (steps_to / steps_from)).astype(int)
-        return at % n if zones.closed else np.clip(at, 0, n - 1)
+        at = at % n if zones.closed else np.clip(at, 0, n - 1)
+        if window is None:
+            return at
+        out = np.empty_like(at)
+        for j, (i_from, guess) in enumerate(zip(np.asarray(idx, int), at)):
+            cand = guess + np.arange(-window, window + 1)
+            cand = cand % n if zones.closed else cand[(cand >= 0) & (cand < n)]
+            gap = np.sum((xy_to[cand] - xy_from[i_from]) ** 2, axis=1)
+            out[j] = cand[int(np.argmin(gap))]
+        return out
 
     exits = move(zones.exits)
     if not zones.closed and exits.size:
@@ -395,6 +430,11 @@ def corner_report(laps: Sequence, simulated, track, *, reference: int | None = N
     x, v_meas, _, _, _, kappa = grids[reference]
     zones = find_corners(x, v_meas, kappa, closed=closed, min_drop_kmh=min_drop_kmh, max_radius_m=max_radius_m,
                          exit_recovery=exit_recovery)
+    a_ref = comparisons[reference].aligned
+    origin = ((float(a_ref["latitude"].iloc[0]), float(a_ref["longitude"].iloc[0]))
+              if "latitude" in a_ref and "longitude" in a_ref and np.isfinite(a_ref["latitude"].iloc[0])
+              and np.isfinite(a_ref["longitude"].iloc[0]) else None)
+    ref_xy = _gps_xy(comparisons[reference], zones.n, origin)
     names = dict(names or {})
     notes = []
     if len(zones) == 0:
@@ -406,7 +446,8 @@ def corner_report(laps: Sequence, simulated, track, *, reference: int | None = N
     out = []
     for i, (lap, comp, grid) in enumerate(zip(laps, comparisons, grids)):
         xg, vm, vs, tm, ts, _ = grid
-        lap_zones = zones if i == reference else _zones_on(zones, xg.size)
+        lap_zones = zones if i == reference else _zones_on(zones, xg.size, ref_xy,
+                                                           _gps_xy(comp, xg.size, origin))
         lt_m, lt_s = float(comp.metrics["lap_time_measured_s"]), float(comp.metrics["lap_time_simulated_s"])
         meas = trace_measures(lap_zones, xg, vm, tm, lt_m, brake_onset_kmh=brake_onset_kmh)
         sim = trace_measures(lap_zones, xg, vs, ts, lt_s, brake_onset_kmh=brake_onset_kmh)
