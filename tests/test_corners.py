@@ -367,3 +367,4 @@ def test_other_laps_are_cut_at_the_same_places_on_the_ground(fuji):
     by_share = np.hypot(*(ground(ref, ref.zones.exits) - ground(other, share)).T)
     assert by_share.max() > 2 * gap.max(), (gap, by_share)
     assert other.table["time_measured_s"].sum() == pytest.approx(lap8.lap_time, abs=0.05)
+

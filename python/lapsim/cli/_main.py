@@ -205,7 +205,7 @@ def _cmd_corners(args) -> int:
     track, track_source = _track_for(args, laps[reference])
     simulated = solve_qss(track, vehicle)
     report = corner_report(laps, simulated, track, reference=reference, ds=args.ds, names=names,
-                           min_drop_kmh=args.min_drop)
+                           **({} if args.min_drop is None else {"min_drop_kmh": args.min_drop}))
 
     # everything is rendered before the first file is written: a failure writes nothing
     doc = report.to_json()
@@ -682,7 +682,7 @@ def build_parser() -> argparse.ArgumentParser:
     where.add_argument("--track-from-log", action="store_true", help="build the circuit from the log's GPS (default)")
     corners.add_argument("--lap", default="all", help="'all' (default), 'fastest' or a lap number")
     corners.add_argument("--names", default=None, help="TOML of corner names: 1 = \"T1\" ...")
-    corners.add_argument("--min-drop", type=float, default=8.0, help="least speed drop of a corner, km/h")
+    corners.add_argument("--min-drop", type=float, default=None, help="least speed drop of a corner, km/h (default 8)")
     corners.add_argument("--ds", type=float, default=1.0, help="grid step, m")
     corners.add_argument("--json", required=True, help="corner table JSON to write")
     corners.add_argument("--report", default=None, help="HTML report to write (figures embedded)")
