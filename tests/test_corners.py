@@ -368,3 +368,31 @@ def test_other_laps_are_cut_at_the_same_places_on_the_ground(fuji):
     assert by_share.max() > 2 * gap.max(), (gap, by_share)
     assert other.table["time_measured_s"].sum() == pytest.approx(lap8.lap_time, abs=0.05)
 
+
+
+@pytest.mark.slow
+def test_synthetic_session_from_the_driver_and_the_fmu(tmp_path, track, car, capsys):
+    """Other assumptions than the QSS: ``lapsim synth`` (the driver lapping the FMU, sensor
+    noise, dropouts, a driver who uses 97-100 % of the grip), three laps.  Every lap's corners
+    are the QSS lap's corners; their speeds, braking points and times agree closely.  (Apex
+    positions on the constant-radius arcs are not compared: the speed there is flat.)"""
+    log = tmp_path / "synth.csv"
+    code, _, err = run_cli(["synth", "--track", EXAMPLE_TRACK, "--vehicle", EXAMPLE_VEHICLE, "--laps", 3,
+                            "--seed", 3, "--out", log], capsys)
+    assert code == 0, err
+    out = tmp_path / "c.json"
+    code, _, err = run_cli(["corners", "--log", log, "--vehicle", EXAMPLE_VEHICLE, "--track", EXAMPLE_TRACK,
+                            "--json", out], capsys)
+    assert code == 0, err
+    doc = json.loads(out.read_text())
+    qss = solve_qss(track, car)
+    own = find_corners(qss.table["s"].to_numpy(), qss.table["v"].to_numpy(), track.curvature)
+    assert len(doc["laps"]) == 3
+    for lap in doc["laps"]:
+        assert len(lap["corners"]) == len(own)
+        for c in lap["corners"]:
+            assert c["apex_speed_measured_kmh"] == pytest.approx(c["apex_speed_simulated_kmh"], abs=1.5)
+            assert c["braking_point_measured_m"] == pytest.approx(c["braking_point_simulated_m"], abs=15.0)
+            assert abs(c["time_delta_s"]) < 0.05
+        assert sum(c["time_measured_s"] for c in lap["corners"]) == pytest.approx(lap["lap_time_measured_s"],
+                                                                                abs=0.05)
