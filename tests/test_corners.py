@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from lapsim.cli import main
 from lapsim.corners import (
@@ -137,6 +139,35 @@ def test_open_track_segments_run_from_0_to_the_end():
     zones = find_corners(s, v, kappa, closed=False)
     assert zones.starts[0] == 0 and zones.exits[-1] == s.size - 1
     assert all(zones.starts[k + 1] == zones.exits[k] for k in range(len(zones) - 1))
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.floats(0.0, 1.0), st.floats(15.0, 60.0)), min_size=1, max_size=8),
+       st.floats(0.0, 1.5), st.integers(0, 10_000), st.booleans())
+def test_any_trace_segments_tile_and_each_apex_is_its_segments_slowest_point(corners, noise, seed, closed):
+    """Random corners on the braking/acceleration envelope, with speed noise (km/h) on top."""
+    s = np.arange(0.0, L_HAND, 2.0)
+    q = np.full(s.size, V_TOP ** 2)
+    kappa = np.zeros(s.size)
+    for share, vc in corners:
+        gap = _circular_gap(s, share * L_HAND, L_HAND) if closed else np.abs(s - share * L_HAND)
+        q = np.minimum(q, vc ** 2 + 2 * DECEL * gap)
+        kappa[gap < 30] = 1 / 80.0
+    v = np.sqrt(q) + np.random.default_rng(seed).normal(0.0, noise / KMH, s.size)
+    zones = find_corners(s, v, kappa, closed=closed)
+    assert len(zones) <= len(corners)
+    covered = np.concatenate([segment_indices(zones, k)[1:] for k in range(len(zones))] or [np.array([], int)])
+    if len(zones):
+        expected = range(s.size) if closed else range(1, s.size)
+        assert np.sort(covered).tolist() == list(expected)          # every point in exactly one segment
+    # (an open track's first segment starts at the start, which may be slower than its first
+    # apex - a standing start - and its last ends wherever the track does)
+    inner = range(len(zones)) if closed else range(1, len(zones) - 1)
+    for k in inner:
+        seg = segment_indices(zones, k)
+        assert v[seg].min() == v[zones.apexes[k]]
+        assert v[seg[-1]] > v[zones.apexes[k]]                      # the exit is faster than the apex
+    assert (np.diff(zones.apexes) > 0).all()                         # numbered in lap order
 
 
 def test_bad_traces_are_errors():

@@ -34,7 +34,8 @@ segment
     From the previous corner's exit to this corner's exit, ``(start_m, end_m]``: the straight
     and braking zone before the corner, and the corner.  The segments tile the lap.  On a
     closed lap the segment of corner 1 starts at the last corner's exit and crosses the line
-    (``start_m > end_m``); on an open track the first one starts at 0 and the last ends at L.
+    (``start_m > end_m``); on an open track the first one starts at 0 and the last ends at L
+    (so there the start, a standing start, can be slower than the first apex).
     The segment boundaries of the reference lap are used for every other trace: the
     simulated lap (on the same grid) and the other laps (moved by the ratio of the lap
     lengths, then to the nearest point of the other lap's GPS path when both have GPS).
