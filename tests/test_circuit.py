@@ -35,6 +35,7 @@ from lapsim.vehicle import EXAMPLE_VEHICLE, load_vehicle
 ROOT = Path(__file__).resolve().parents[1]
 FUJI_DIR = ROOT.parent / "shared" / "data" / "aim_sfj_fuji"
 FUJI = FUJI_DIR / "fuji_sfj_lap_1m57_476.csv"
+FUJI_2 = FUJI_DIR / "fuji_sfj_lap_2m00_433.csv"
 SUPERFJ = ROOT / "python" / "lapsim" / "data" / "superfj.toml"
 needs_fuji = pytest.mark.skipif(not FUJI.exists(), reason=f"real Fuji log not found at {FUJI_DIR}")
 
@@ -151,19 +152,25 @@ def test_fuji_logged_phases_against_the_raw_samples():
 
 
 @needs_fuji
-def test_cli_circuit_log_compare_with_the_example(tmp_path, capsys):
+@pytest.mark.skipif(not FUJI_2.exists(), reason=f"second Fuji log not found at {FUJI_DIR}")
+def test_cli_circuit_fuji_is_closest_to_fuji(tmp_path, capsys):
+    """Fuji lap 7 against the bundled circuit and another Fuji lap (a log): the known circuit
+    closest to Fuji is Fuji."""
     out = tmp_path / "fp.json"
     code, stdout, err = run_cli(["circuit", "--log", FUJI, "--vehicle", SUPERFJ, "--compare", EXAMPLE_TRACK,
-                                 "--json", out], capsys)
+                                 "--compare", FUJI_2, "--json", out], capsys)
     assert code == 0, err
     doc = json.loads(out.read_text())
     assert doc["source"] == "logged" and doc["simulated"]["source"] == "simulated"
-    assert [c["circuit"] for c in doc["compared"]] == ["example_circuit"]
-    assert doc["known"] == ["example_circuit"]                # bundled and compared: once
-    assert doc["closest_known"]["circuit"] == "example_circuit"
+    assert [c["circuit"] for c in doc["compared"]] == ["example_circuit", "fuji_sfj_lap_2m00_433 lap 8"]
+    assert doc["known"] == ["example_circuit", "fuji_sfj_lap_2m00_433 lap 8"]   # bundled and compared: once
+    ranking = doc["closest_known"]["ranking"]
+    assert doc["closest_known"]["circuit"] == "fuji_sfj_lap_2m00_433 lap 8"
+    assert ranking[0]["distance"] < 0.5 * ranking[1]["distance"]
     for key in ("mu", "CdA", "mass", "power"):
         assert math.isfinite(doc["sensitivity"][key])
-    assert "closest known circuit: example_circuit" in stdout
+    assert "closest known circuit: fuji_sfj_lap_2m00_433 lap 8" in stdout
+    assert stdout.splitlines()[0].count("|") == 2                         # three circuits side by side
 
 
 def test_cli_circuit_track(tmp_path, capsys):

@@ -360,9 +360,10 @@ def test_cli_bad_input_exit_2_one_line_files_unchanged(simulated_as_log, tmp_pat
     names.write_text('1 = "T1"\n' if case != "malformed names" else "1 = T1 without quotes\n")
     out_dir = tmp_path / "out"
     json_path = {"unwritable json": blocker / "c.json", "json is the log": log}.get(case, out_dir / "c.json")
-    report = json_path if case == "report is the json" else out_dir / "c.html"
+    # a second output only where the case needs it (rendering the report takes seconds)
+    second = {"report is the json": ["--report", json_path], "unwritable json": ["--csv", out_dir / "c.csv"]}
     args = ["corners", "--log", log, "--vehicle", EXAMPLE_VEHICLE, "--track", EXAMPLE_TRACK, "--names", names,
-            "--json", json_path, "--report", report, "--lap", "7" if case == "bad lap" else "all"]
+            "--json", json_path, *second.get(case, []), "--lap", "7" if case == "bad lap" else "all"]
     code, stdout, err = run_cli(args, capsys)
     assert code == 2, (case, stdout, err)
     lines = err.strip().splitlines()

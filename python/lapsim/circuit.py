@@ -24,6 +24,8 @@ cornering
 Corners are those of :func:`lapsim.corners.find_corners` on the lap's speed and the track
 curvature (a speed minimum at least 8 km/h deep, radius below 400 m nearby), classed by apex
 speed: slow below ``SLOW_KMH`` (100 km/h), fast above ``FAST_KMH`` (160 km/h), medium between.
+A curve taken flat out has no speed minimum and is not a corner here: it shows in the
+cornering share.
 A *braking event* is the deceleration of one corner, from its braking point to its apex
 (corners module); its severity is the speed it loses, its peak deceleration (the speed trace
 differentiated over 10 m: ``(v(s+5 m)^2 - v(s-5 m)^2) / (2 * 10 m)``) and the kinetic energy it

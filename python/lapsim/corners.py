@@ -524,11 +524,12 @@ def corner_map_figure(report: CornerReport, track):
     lim = max(float(np.nanmax(np.abs(delta))) if np.isfinite(delta).any() else 0.1, 0.05)
     fig = new_figure(figsize=(8.5, 7.5))
     ax = fig.add_subplot(1, 1, 1)
-    pts = np.column_stack([px, py])
+    every = np.append(np.arange(0, px.size, max(1, px.size // 1000)), 0 if lc.zones.closed else px.size - 1)
+    pts = np.column_stack([px[every], py[every]])          # about 1000 pieces draw as well as 5000, faster
     segs = np.stack([pts[:-1], pts[1:]], axis=1)
     line = LineCollection(segs, cmap="RdBu_r", norm=TwoSlopeNorm(vmin=-lim, vcenter=0.0, vmax=lim),
                           linewidths=5.0, capstyle="round")
-    line.set_array(delta[1:])
+    line.set_array(delta[every[1:]])
     ax.add_collection(line)
     ax.plot(px, py, color="0.6", lw=0.4, zorder=0)
     for k, row in lc.table.iterrows():
@@ -607,8 +608,11 @@ def _shown(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def corners_html(report: CornerReport, track, *, title: str, parameters: dict | None = None,
-                 notes: Sequence[str] = ()) -> str:
-    """The ``lapsim corners --report`` page: tables, the map, the per-corner traces, the definitions."""
+                 notes: Sequence[str] = (), map_figure=None) -> str:
+    """The ``lapsim corners --report`` page: tables, the map, the per-corner traces, the definitions.
+
+    ``map_figure``: the :func:`corner_map_figure` of the report if it is drawn already.
+    """
     import html as html_module
 
     from .report import html_report
@@ -619,7 +623,7 @@ def corners_html(report: CornerReport, track, *, title: str, parameters: dict | 
              f"corner's exit; delta = simulated - measured.</p>")
     sections: list = [(f"Corners of lap {lc.lap}", _shown(lc.table))]
     if len(lc.zones):
-        sections += [("Track map: segments coloured by time delta", corner_map_figure(report, track)),
+        sections += [("Track map: segments coloured by time delta", map_figure or corner_map_figure(report, track)),
                      ("Speed traces per corner", corner_traces_figure(report))]
     best = report.best()
     if best is not None:

@@ -213,16 +213,18 @@ def _cmd_corners(args) -> int:
                      "track": track_source, "names": str(args.names) if args.names else None}
     json_text = json.dumps(doc, indent=2) + "\n"
     csv_text = report.csv_table().to_csv(index=False) if args.csv else None
+    has_corners = len(report.reference_lap.zones) > 0
+    if args.map_plot and not has_corners:
+        raise LapsimError("--map-plot: the lap has no corner to draw")
+    map_figure = corner_map_figure(report, track) if has_corners and (args.report or args.map_plot) else None
     page = None
     if args.report:
         title = f"Corners: {vehicle.name} against {', '.join(Path(p).name for p in args.log)}"
-        page = corners_html(report, track, title=title, parameters={
+        page = corners_html(report, track, title=title, map_figure=map_figure, parameters={
             "logs": ", ".join(map(str, args.log)), "laps": args.lap, "vehicle file": str(args.vehicle),
             "track source": track_source, "grid step ds [m]": args.ds})
-    png = figure_png(corner_map_figure(report, track)) if args.map_plot and len(report.reference_lap.zones) else None
-    if args.map_plot and png is None:
-        raise LapsimError("--map-plot: the lap has no corner to draw")
-    _write_outputs([(args.json, json_text), (args.csv, csv_text), (args.report, page), (args.map_plot, png)])
+    png = figure_png(map_figure) if args.map_plot else None
+    _write_outputs([(args.csv, csv_text), (args.report, page), (args.map_plot, png), (args.json, json_text)])
     ref = report.reference_lap
     print(f"lap {ref.lap}: {len(ref.zones)} corners, measured {ref.lap_time_measured:.3f} s, "
           f"simulated {ref.lap_time_simulated:.3f} s")
