@@ -608,7 +608,7 @@ def _shown(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def corners_html(report: CornerReport, track, *, title: str, parameters: dict | None = None,
-                 notes: Sequence[str] = (), map_figure=None) -> str:
+                 notes: Sequence[str] = (), map_figure=None, credit: str | None = None) -> str:
     """The ``lapsim corners --report`` page: tables, the map, the per-corner traces, the definitions.
 
     ``map_figure``: the :func:`corner_map_figure` of the report if it is drawn already.
@@ -621,6 +621,8 @@ def corners_html(report: CornerReport, track, *, title: str, parameters: dict | 
     intro = (f"<p>Lap {lc.lap}: measured {lc.lap_time_measured:.3f} s, simulated {lc.lap_time_simulated:.3f} s "
              f"({len(lc.zones)} corners).  Each segment runs from the previous corner's exit to this "
              f"corner's exit; delta = simulated - measured.</p>")
+    if credit:
+        intro += f'<p class="note">Data: {html_module.escape(credit)}</p>'
     sections: list = [(f"Corners of lap {lc.lap}", _shown(lc.table))]
     if len(lc.zones):
         sections += [("Track map: segments coloured by time delta", map_figure or corner_map_figure(report, track)),

@@ -184,7 +184,7 @@ def _cmd_corners(args) -> int:
     from .corners import corner_report, corner_map_figure, corners_html, load_corner_names
     from .logdata import read_log, split_laps, select_lap
     from .qss import solve_qss
-    from .report import figure_png
+    from .report import data_credit, figure_png
     from .vehicle import load_vehicle
 
     _check_ds(args.ds)
@@ -220,7 +220,8 @@ def _cmd_corners(args) -> int:
     page = None
     if args.report:
         title = f"Corners: {vehicle.name} against {', '.join(Path(p).name for p in args.log)}"
-        page = corners_html(report, track, title=title, map_figure=map_figure, parameters={
+        page = corners_html(report, track, title=title, map_figure=map_figure, credit=data_credit(args.log[0]),
+                            parameters={
             "logs": ", ".join(map(str, args.log)), "laps": args.lap, "vehicle file": str(args.vehicle),
             "track source": track_source, "grid step ds [m]": args.ds})
     png = figure_png(map_figure) if args.map_plot else None
