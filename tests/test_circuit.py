@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lapsim.circuit import (
+from lapsim.analysis import (
     BRAKE_ON_PA,
     FULL_THROTTLE,
     LapTrace,
@@ -27,10 +27,9 @@ from lapsim.circuit import (
     logged_trace,
 )
 from lapsim.cli import main
-from lapsim.logdata import read_log, select_lap, track_from_log
-from lapsim.qss import solve_qss
-from lapsim.track import EXAMPLE_TRACK, track_from_segments
-from lapsim.vehicle import EXAMPLE_VEHICLE, load_vehicle
+from lapsim.logs import read_log, select_lap, track_from_log
+from lapsim.solvers.qss import solve_qss
+from lapsim.model import EXAMPLE_TRACK, EXAMPLE_VEHICLE, load_vehicle, track_from_segments
 
 ROOT = Path(__file__).resolve().parents[1]
 FUJI_DIR = ROOT.parent / "shared" / "data" / "aim_sfj_fuji"
@@ -69,7 +68,7 @@ def test_circle_without_resistances_elasticities_in_closed_form(circle, car):
 
 
 def _sim_trace(track, vehicle):
-    from lapsim.circuit import simulated_trace
+    from lapsim.analysis import simulated_trace
 
     return simulated_trace(track, solve_qss(track, vehicle))
 

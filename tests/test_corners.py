@@ -19,7 +19,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lapsim.cli import main
-from lapsim.corners import (
+from lapsim.analysis import (
     CORNER_KEYS,
     EXIT_RECOVERY,
     corner_report,
@@ -28,10 +28,9 @@ from lapsim.corners import (
     segment_indices,
 )
 from lapsim.errors import LapsimError
-from lapsim.logdata import read_log, select_lap, track_from_log, write_aim_csv
-from lapsim.qss import solve_qss
-from lapsim.track import EXAMPLE_TRACK
-from lapsim.vehicle import EXAMPLE_VEHICLE, load_vehicle
+from lapsim.logs import read_log, select_lap, track_from_log, write_aim_csv
+from lapsim.solvers.qss import solve_qss
+from lapsim.model import EXAMPLE_TRACK, EXAMPLE_VEHICLE, load_vehicle
 
 ROOT = Path(__file__).resolve().parents[1]
 FUJI_DIR = ROOT.parent / "shared" / "data" / "aim_sfj_fuji"
@@ -288,7 +287,7 @@ def test_simulated_lap_as_log_measured_and_simulated_corners_coincide(simulated_
         assert abs(c["time_delta_s"]) < 0.02
     # and the corners found on the simulated trace itself are the same corners
     track_s = result.table["s"].to_numpy()
-    from lapsim.track import load_track
+    from lapsim.model import load_track
 
     own = find_corners(track_s, result.table["v"].to_numpy(), load_track(EXAMPLE_TRACK).curvature)
     assert len(own) == len(doc["corners"])
@@ -378,7 +377,7 @@ def test_cli_bad_input_exit_2_one_line_files_unchanged(simulated_as_log, tmp_pat
 def test_other_laps_are_cut_at_the_same_places_on_the_ground(fuji):
     """Lap 8's logged distance drifts against lap 7's by up to 10 m: its segment ends are matched
     by GPS, so they lie across the track from lap 7's (the two lines a few metres apart)."""
-    from lapsim.track import local_tangent_plane
+    from lapsim.model import local_tangent_plane
 
     lap7, track, simulated, _ = fuji
     lap8 = select_lap(read_log(FUJI_2), "fastest")

@@ -1,5 +1,5 @@
-"""Simulation against logs: the comparison by distance (RMSE, sector deltas, markers) and
-synthetic measured-like logs.
+"""Simulation against logs: the comparison by distance (RMSE, sector deltas, markers), the
+corner report, the circuit fingerprint, and synthetic measured-like logs.
 """
 
 from ._compare import (
@@ -10,10 +10,72 @@ from ._compare import (
     speed_rmse_batch,
     weighted_rmse,
 )
+from ._corners import (
+    CORNER_KEYS,
+    EXIT_RECOVERY,
+    MIN_DROP_KMH,
+    CornerReport,
+    CornerZones,
+    LapCorners,
+    corner_map_figure,
+    corner_report,
+    corner_traces_figure,
+    corners_html,
+    find_corners,
+    load_corner_names,
+    segment_indices,
+    segment_time,
+    trace_measures,
+)
+from ._circuit import (
+    BRAKE_ON_PA,
+    FAST_KMH,
+    FULL_THROTTLE,
+    SLOW_KMH,
+    LapTrace,
+    circuit_fingerprint,
+    closest_known,
+    fingerprint,
+    fingerprint_distance,
+    known_circuits,
+    lap_time_sensitivity,
+    logged_trace,
+    side_by_side,
+    simulated_trace,
+)
 from ._synth import NOISELESS, SensorModel, synthesize, write_synthetic_log
 
 __all__ = [
+    "BRAKE_ON_PA",
+    "CORNER_KEYS",
     "Comparison",
+    "CornerReport",
+    "CornerZones",
+    "EXIT_RECOVERY",
+    "FAST_KMH",
+    "FULL_THROTTLE",
+    "LapCorners",
+    "LapTrace",
+    "MIN_DROP_KMH",
+    "SLOW_KMH",
+    "circuit_fingerprint",
+    "closest_known",
+    "corner_map_figure",
+    "corner_report",
+    "corner_traces_figure",
+    "corners_html",
+    "find_corners",
+    "fingerprint",
+    "fingerprint_distance",
+    "known_circuits",
+    "lap_time_sensitivity",
+    "load_corner_names",
+    "logged_trace",
+    "segment_indices",
+    "segment_time",
+    "side_by_side",
+    "simulated_trace",
+    "trace_measures",
     "NOISELESS",
     "SensorModel",
     "braking_points_and_apexes",

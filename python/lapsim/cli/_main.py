@@ -181,11 +181,11 @@ def _check_outputs_not_inputs(inputs, outputs) -> None:
 def _cmd_corners(args) -> int:
     from pathlib import Path
 
-    from .corners import corner_report, corner_map_figure, corners_html, load_corner_names
-    from .logdata import read_log, split_laps, select_lap
-    from .qss import solve_qss
-    from .report import data_credit, figure_png
-    from .vehicle import load_vehicle
+    from lapsim.analysis import corner_map_figure, corner_report, corners_html, load_corner_names
+    from lapsim.logs import read_log, select_lap, split_laps
+    from lapsim.model import load_vehicle
+    from lapsim.reporting import data_credit, figure_png
+    from lapsim.solvers.qss import solve_qss
 
     _check_ds(args.ds)
     which = _lap_choice(args.lap, allow_all=True)
@@ -244,9 +244,9 @@ def _circuit_source(path, ds: float):
     """(track, logged lap or None, name) of a circuit given as a track file or as a log."""
     from pathlib import Path
 
-    from .errors import TrackError
-    from .logdata import read_log, select_lap, track_from_log
-    from .track import load_track
+    from lapsim.errors import TrackError
+    from lapsim.logs import read_log, select_lap, track_from_log
+    from lapsim.model import load_track
 
     try:
         track = load_track(path)
@@ -262,10 +262,9 @@ def _circuit_source(path, ds: float):
 def _cmd_circuit(args) -> int:
     from pathlib import Path
 
-    from .circuit import circuit_fingerprint, closest_known, known_circuits, side_by_side
-    from .logdata import read_log, select_lap
-    from .track import load_track
-    from .vehicle import EXAMPLE_VEHICLE, load_vehicle
+    from lapsim.analysis import circuit_fingerprint, closest_known, known_circuits, side_by_side
+    from lapsim.logs import read_log, select_lap
+    from lapsim.model import EXAMPLE_VEHICLE, load_track, load_vehicle
 
     _check_ds(args.ds)
     which = _lap_choice(args.lap)

@@ -2,7 +2,7 @@
 
 Terms (every one is computed the same way on the measured and on the simulated speed trace)
 -------------------------------------------------------------------------------------------
-All of it works on one uniform distance grid per lap (the grid of :func:`lapsim.compare.
+All of it works on one uniform distance grid per lap (the grid of :func:`lapsim.analysis.
 compare_lap`: the measured lap's distance, ``ds`` apart), ``v`` the speed on it, ``kappa`` the
 track curvature mapped onto it (track distance scaled to the logged length).  A closed lap is
 a circle: the grid point at ``s = L`` is the point at ``s = 0``.
@@ -78,16 +78,19 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-from .compare import compare_lap
-from .errors import LapsimError
+from lapsim.errors import LapsimError
+from lapsim.units import KMH
 
-KMH = 3.6                    # m/s -> km/h
+from ._compare import compare_lap
+
 MIN_DROP_KMH = 8.0           # a corner's speed minimum is at least this deep (prominence)
 MAX_CORNER_RADIUS_M = 400.0  # a corner has a radius below this near its minimum
 CURVATURE_WINDOW_M = 75.0    # ... within this distance of the minimum
 EXIT_RECOVERY = 0.5          # exit: this share of the speed gained on the next straight
 BRAKE_ONSET_KMH = 1.0        # braking point: speed within this of the straight's top speed
 GPS_MATCH_WINDOW_M = 150.0   # other laps: corner points matched by GPS within this of the first guess
+MEASURED_COLOR = "black"     # the traces' colours of lapsim.reporting's figures
+SIMULATED_COLOR = "tab:red"
 
 CORNER_KEYS = ("number", "start_m", "end_m", "apex_m",
                "braking_point_measured_m", "braking_point_simulated_m",
@@ -337,7 +340,7 @@ def _lap_grid(comparison, track, closed: bool):
 
 def _gps_xy(comparison, n: int, origin: tuple[float, float] | None):
     """East, north [m] of a compared lap's first n grid points from its logged GPS, or None."""
-    from .track import local_tangent_plane
+    from lapsim.model import local_tangent_plane
 
     a = comparison.aligned
     if "latitude" not in a or "longitude" not in a or origin is None:
@@ -512,7 +515,7 @@ def corner_map_figure(report: CornerReport, track):
     from matplotlib.collections import LineCollection
     from matplotlib.colors import TwoSlopeNorm
 
-    from .report import new_figure
+    from lapsim.reporting import new_figure
 
     lc = report.reference_lap
     a = lc.comparison.aligned
@@ -559,7 +562,7 @@ def corner_map_figure(report: CornerReport, track):
 def corner_traces_figure(report: CornerReport, *, columns: int = 4):
     """Per corner of the reference lap: measured and simulated speed over its segment, with the
     braking points (v), apexes (^) of both traces."""
-    from .report import MEASURED_COLOR, SIMULATED_COLOR, new_figure
+    from lapsim.reporting import new_figure
 
     lc = report.reference_lap
     count = max(len(lc.zones), 1)
@@ -615,7 +618,7 @@ def corners_html(report: CornerReport, track, *, title: str, parameters: dict | 
     """
     import html as html_module
 
-    from .report import html_report
+    from lapsim.reporting import html_report
 
     lc = report.reference_lap
     intro = (f"<p>Lap {lc.lap}: measured {lc.lap_time_measured:.3f} s, simulated {lc.lap_time_simulated:.3f} s "

@@ -21,7 +21,7 @@ cornering
     curvature does not set it).  It overlaps the others (trail braking, full throttle out of
     a corner); also a share of the lap time.
 
-Corners are those of :func:`lapsim.corners.find_corners` on the lap's speed and the track
+Corners are those of :func:`lapsim.analysis.find_corners` on the lap's speed and the track
 curvature (a speed minimum at least 8 km/h deep, radius below 400 m nearby), classed by apex
 speed: slow below ``SLOW_KMH`` (100 km/h), fast above ``FAST_KMH`` (160 km/h), medium between.
 A curve taken flat out has no speed minimum and is not a corner here: it shows in the
@@ -62,11 +62,11 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .corners import find_corners, trace_measures
-from .errors import LapsimError
+from lapsim.errors import LapsimError
+from lapsim.units import G0, KMH
 
-KMH = 3.6
-G0 = 9.80665                # m/s^2 per g
+from ._corners import find_corners, trace_measures
+
 SLOW_KMH = 100.0            # corner classes by apex speed
 FAST_KMH = 160.0
 FULL_THROTTLE = 0.95        # throttle fraction counted as full throttle
@@ -88,7 +88,7 @@ FEATURES = (("phases", "full_throttle_share", 0.05), ("phases", "braking_share",
 
 def known_circuits() -> list[Path]:
     """The circuit files bundled with lapsim (the first "known" circuits)."""
-    from .track import EXAMPLE_TRACK
+    from lapsim.model import EXAMPLE_TRACK
 
     return [Path(EXAMPLE_TRACK)]
 
@@ -123,7 +123,7 @@ def simulated_trace(track, result) -> LapTrace:
 
 def logged_trace(lap, track) -> LapTrace:
     """The LapTrace of a logged lap on ``track`` (its distance scaled to the track, 3 % at most)."""
-    from .compare import measured_on_grid
+    from ._compare import measured_on_grid
 
     data = lap.data
     if "throttle" not in data:
@@ -163,8 +163,8 @@ def _decel(v: np.ndarray, ds: float, closed: bool) -> np.ndarray:
 
 def lap_time_sensitivity(track, vehicle, *, step: float = SENSITIVITY_STEP) -> dict:
     """Elasticities d ln T / d ln p of the QSS lap time for mu, CdA, mass, power (module doc)."""
-    from .doe import coded_design
-    from .qss import qss_batch
+    from lapsim.calibrate import coded_design  # lazy: calibrate builds on analysis
+    from lapsim.solvers.qss import qss_batch
 
     if not (math.isfinite(step) and 0 < step < 1):
         raise LapsimError(f"circuit: the sensitivity step must be in (0, 1) (got {step!r})")
@@ -297,7 +297,7 @@ def circuit_fingerprint(track, vehicle, *, lap=None, name: str = "") -> dict:
     simulated one under ``"simulated"`` (circuits are matched on simulated laps, see
     :func:`closest_known`).
     """
-    from .qss import solve_qss
+    from lapsim.solvers.qss import solve_qss
 
     simulated = fingerprint(simulated_trace(track, solve_qss(track, vehicle)), track, vehicle, name=name)
     if lap is None:
