@@ -295,11 +295,12 @@ def test_simulated_lap_as_log_measured_and_simulated_corners_coincide(simulated_
 
 
 # ============================================================================ several laps
+@pytest.mark.slow
 @pytest.mark.skipif(not FUJI_2.exists(), reason=f"second Fuji log not found at {FUJI_DIR}")
 def test_two_fuji_laps_best_of_each_corner(tmp_path, capsys):
-    out, csv = tmp_path / "c.json", tmp_path / "c.csv"
+    out, csv, page = tmp_path / "c.json", tmp_path / "c.csv", tmp_path / "c.html"
     code, stdout, err = run_cli(["corners", "--log", FUJI, "--log", FUJI_2, "--vehicle", SUPERFJ,
-                                 "--track-from-log", "--json", out, "--csv", csv], capsys)
+                                 "--track-from-log", "--json", out, "--csv", csv, "--report", page], capsys)
     assert code == 0, err
     doc = json.loads(out.read_text())
     laps = doc["laps"]
@@ -316,6 +317,10 @@ def test_two_fuji_laps_best_of_each_corner(tmp_path, capsys):
     assert best["theoretical_best_lap_s"] <= best["fastest_lap_s"] + 1e-9
     assert best["theoretical_best_lap_s"] == pytest.approx(sum(c["time_best_s"] for c in best["corners"]))
     assert len(pd.read_csv(csv)) == 2 * n
+    text = page.read_text()
+    assert "m3rlin45/libxrk" in text and "MIT" in text          # the data's credit line (SOURCE.md)
+    assert "theoretical best lap" in text.lower() and "Corners of lap 8" in text
+    assert f"theoretical best lap: {best['theoretical_best_lap_s']:.3f} s" in stdout
 
 
 # ============================================================================ names, report, bad input
