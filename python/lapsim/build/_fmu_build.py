@@ -62,6 +62,21 @@ _BASE_UNITS = {
     "rad/N": {"kg": -1, "m": -1, "s": 2, "rad": 1},
     "1/m": {"m": -1},
     "deg": {"rad": 1},
+    "Hz": {"s": -1},
+    "1/s": {"s": -1},
+    "kg/s": {"kg": 1, "s": -1},
+    "N/m": {"kg": 1, "s": -2},
+    "N.s/m": {"kg": 1, "s": -1},
+    "N.s/rad": {"kg": 1, "m": 1, "s": -1, "rad": -1},
+    "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1},
+    "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
+    "Pa": {"kg": 1, "m": -1, "s": -2},
+    "Pa/kg": {"m": -1, "s": -2},
+    "kg/rad": {"kg": 1, "rad": -1},
+    "kg/(s.rad)": {"kg": 1, "s": -1, "rad": -1},
+    "N.m/Pa": {"m": 3},
+    "N.m/kg": {"m": 2, "s": -2},
+    "1/(kg.m2)": {"kg": -1, "m": -2},
 }
 
 # Physical ranges of the inputs, written into the model description for other tools.

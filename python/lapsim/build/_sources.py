@@ -18,7 +18,15 @@ MODELICA_DIR = Path(__file__).resolve().parents[3] / "modelica"
 FMU_DIR = Path(__file__).resolve().parents[3] / "fmu"
 DEFAULT_MODEL = "LapSim.Vehicles.PointMassCar"
 EXTENDED_MODEL = "LapSim.Vehicles.ExtendedCar"
-VARIANTS = (DEFAULT_MODEL, EXTENDED_MODEL)
+VARIANTS = (
+    DEFAULT_MODEL,
+    EXTENDED_MODEL,
+    "LapSim.Longitudinal.Examples.Braking",
+    "LapSim.Lateral.Examples.SteadyTurning",
+    "LapSim.Lateral.Examples.SineSteer",
+    "LapSim.Vertical.Examples.HarmonicRoad",
+    "LapSim.Engine.Examples.ThrottleStep",
+)
 # Archive member holding the SHA-256 of the Modelica sources an FMU was built from.
 HASH_MEMBER = "extra/org.lapsim.build/sources.sha256"
 
