@@ -63,6 +63,23 @@ def _check_distinct_outputs(**paths) -> None:
         raise LapsimError(f"{', '.join(names[:-1])} and {names[-1]} must be different files")
 
 
+def _check_writable(**paths) -> None:
+    """Refuse, before any work, an output whose folder cannot be created or written
+    (given as option_name=path); the atomic writers create missing folders."""
+    import os
+    from pathlib import Path
+
+    for name, path in paths.items():
+        if not path:
+            continue
+        folder = Path(path).resolve().parent
+        while not folder.exists():
+            folder = folder.parent
+        if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
+            option = "--" + name.replace("_", "-")
+            raise LapsimError(f"cannot write {path} ({option}): {folder} is not a writable folder")
+
+
 def _check_ds(ds: float) -> None:
     import math
 
@@ -414,6 +431,18 @@ def _cmd_identify(args) -> int:
     return 0
 
 
+def _cmd_textbook(args) -> int:
+    from .textbook import report_html, results_json, run_examples, summary_lines
+
+    _check_distinct_outputs(json=args.json, report=args.report)
+    _check_writable(json=args.json, report=args.report)
+    results = run_examples()
+    print("\n".join(summary_lines(results)))
+    _write_outputs([(args.json, results_json(results) if args.json else None),
+                    (args.report, report_html(results) if args.report else None)])
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lapsim", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
@@ -535,6 +564,12 @@ def build_parser() -> argparse.ArgumentParser:
     ident.add_argument("--report", default=None, help="write an HTML report here (figures embedded)")
     ident.add_argument("--json", default=None, help="write every value, its source and uncertainty as JSON here")
     ident.set_defaults(run=_cmd_identify)
+
+    textbook = commands.add_parser("textbook", help="run the textbook's worked examples through the FMUs, "
+                                                    "beside the book's figures")
+    textbook.add_argument("--json", default=None, help="write every example's figures as JSON here")
+    textbook.add_argument("--report", default=None, help="write an HTML report with the example plots here")
+    textbook.set_defaults(run=_cmd_textbook)
 
     return parser
 

@@ -1,0 +1,106 @@
+"""The textbook examples' FMUs through fmpy: simulate, and linearise by central differences."""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from ..build import default_fmu_path
+from ..errors import FmuError
+from ..fmu import check_fmu_current
+
+
+class ExampleFmu:
+    """One example FMU of the library, extracted once and checked against the Modelica sources."""
+
+    def __init__(self, model_name: str, path: str | Path | None = None):
+        from fmpy import extract, read_model_description
+
+        self.model_name = model_name
+        self.path = Path(path) if path is not None else default_fmu_path(model_name)
+        if not self.path.is_file():
+            raise FmuError(f"FMU not found: {self.path}; build it with 'lapsim build-fmu --all'")
+        check_fmu_current(self.path)
+        self.description = read_model_description(str(self.path), validate=False)
+        if self.description.modelExchange is None or not self.description.fmiVersion.startswith("3"):
+            raise FmuError(f"{self.path}: expected an FMI 3 Model Exchange FMU")
+        self.references = {v.name: v.valueReference for v in self.description.modelVariables}
+        self.state_names = [d.variable.derivative.name for d in self.description.derivatives]
+        self._unzipped = extract(str(self.path), unzipdir=tempfile.mkdtemp(prefix="lapsim-textbook-"))
+
+    def __del__(self):
+        unzipped = getattr(self, "_unzipped", None)
+        if unzipped:
+            shutil.rmtree(unzipped, ignore_errors=True)
+
+    def _check_names(self, names) -> None:
+        unknown = sorted(set(names) - set(self.references))
+        if unknown:
+            raise FmuError(f"{self.path}: no variable(s) {', '.join(unknown)}")
+
+    def simulate(self, start_values: Mapping[str, float] | None = None, *, stop_time: float | None = None,
+                 output_interval: float | None = None, relative_tolerance: float = 1e-8,
+                 outputs: Sequence[str] | None = None) -> np.ndarray:
+        """Simulate with fmpy (CVODE); returns fmpy's structured array (``time`` and the outputs)."""
+        from fmpy import simulate_fmu
+
+        start_values = dict(start_values or {})
+        self._check_names(list(start_values) + list(outputs or []))
+        return simulate_fmu(
+            self._unzipped, model_description=self.description, validate=False,
+            start_values=start_values, stop_time=stop_time, output_interval=output_interval,
+            relative_tolerance=relative_tolerance, output=list(outputs) if outputs else None,
+        )
+
+    def linearize(self, parameters: Mapping[str, float] | None = None, *, step: float = 1e-3) -> np.ndarray:
+        """Jacobian d(dx/dt)/dx at the start values, by central differences.
+
+        The textbook models are linear, so a central difference is exact up to rounding for
+        any step. Rows and columns follow :attr:`state_names`.
+        """
+        from fmpy.fmi3 import FMU3Model
+
+        parameters = dict(parameters or {})
+        self._check_names(parameters)
+        md = self.description
+        fmu = FMU3Model(guid=md.guid, unzipDirectory=self._unzipped,
+                        modelIdentifier=md.modelExchange.modelIdentifier, instanceName="lapsim-textbook")
+        fmu.instantiate()
+        try:
+            fmu.enterInitializationMode(startTime=0.0)
+            if parameters:
+                fmu.setFloat64([self.references[k] for k in parameters], [float(v) for v in parameters.values()])
+            fmu.exitInitializationMode()
+            while True:
+                needs_update, terminate = fmu.updateDiscreteStates()[:2]
+                if terminate:
+                    raise FmuError(f"{self.path}: the FMU requested termination")
+                if not needs_update:
+                    break
+            fmu.enterContinuousTimeMode()
+            n = md.numberOfContinuousStates
+            x0 = np.zeros(n)
+            dx = np.zeros(n)
+            pointer = ctypes.POINTER(ctypes.c_double)
+            fmu.getContinuousStates(x0.ctypes.data_as(pointer), n)
+
+            def rates(x):
+                x = np.ascontiguousarray(x, dtype=float)
+                fmu.setContinuousStates(x.ctypes.data_as(pointer), n)
+                fmu.getContinuousStateDerivatives(dx.ctypes.data_as(pointer), n)
+                return dx.copy()
+
+            jacobian = np.empty((n, n))
+            for j in range(n):
+                e = np.zeros(n)
+                e[j] = step
+                jacobian[:, j] = (rates(x0 + e) - rates(x0 - e)) / (2.0 * step)
+            fmu.terminate()
+        finally:
+            fmu.freeInstance()
+        return jacobian
