@@ -22,6 +22,7 @@ VARIANTS = (
     DEFAULT_MODEL,
     EXTENDED_MODEL,
     "LapSim.Longitudinal.Examples.Braking",
+    "LapSim.Longitudinal.Examples.Launch",
     "LapSim.Lateral.Examples.SteadyTurning",
     "LapSim.Lateral.Examples.SineSteer",
     "LapSim.Vertical.Examples.HarmonicRoad",
