@@ -16,13 +16,14 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 from scipy import signal
-from scipy.optimize import minimize_scalar
+from scipy.optimize import brentq, minimize_scalar
 
 from lapsim.build import VARIANTS, build_fmu, default_fmu_path, fmu_source_hash
 from lapsim.cli import main
 from lapsim.errors import LapsimError
 from lapsim.modelica import LIBRARY_NAME, MODELICA_DIR, source_hash
 from lapsim.textbook import (
+    ExampleFmu,
     axle_cornering_stiffness,
     example_4_1,
     run_examples,
@@ -40,7 +41,7 @@ def results():
 
 # ============================================================================ the library
 def test_every_textbook_example_is_in_the_build_list_and_committed_current():
-    assert len(TEXTBOOK_MODELS) == 5
+    assert len(TEXTBOOK_MODELS) == 6
     for model in TEXTBOOK_MODELS:
         fmu = default_fmu_path(model)
         assert fmu.is_file(), f"{fmu} is missing: run lapsim build-fmu --all"
@@ -107,6 +108,8 @@ def test_ex4_1_coast_down_recovers_other_given_values():
     assert f["drag_coefficient_estimated"] == pytest.approx(0.31, rel=0.02)
     assert f["rolling_resistance_estimated"] == pytest.approx(0.011, rel=0.02)
     assert f["drag_coefficient_estimated"] != pytest.approx(0.4, rel=0.05)
+    with pytest.raises(LapsimError, match="drag_coefficient must be positive"):
+        example_4_1(-0.3, 0.011)
 
 
 # ============================================================================ Ex. 4.3
@@ -130,6 +133,54 @@ def test_ex4_3_braking_matches_the_closed_form(results, key, force):
 
 def test_ex4_3_agrees_with_the_books_stopping_time(results):
     assert results["ex4_3"].figures["ex4_3"]["stopping_time_s"] == pytest.approx(9.89, rel=0.01)
+
+
+def _book_axle_loads(m, g, a, b, h, ax, drag, theta, h_aero=0.0):
+    """Eqs. 4.7-4.8 solved for F_zf and F_zr."""
+    W, L = m * g, a + b
+    front = (W * b * math.cos(theta) - drag * h_aero - m * ax * h - W * h * math.sin(theta)) / L
+    rear = (W * a * math.cos(theta) + drag * h_aero + m * ax * h + W * h * math.sin(theta)) / L
+    return front, rear
+
+
+def test_axle_loads_follow_eqs_4_7_and_4_8_uphill_into_a_head_wind():
+    fmu = ExampleFmu("LapSim.Longitudinal.Examples.Braking")
+    theta, wind = 0.06, 4.0
+    r = fmu.simulate({"Theta": theta, "u_w": wind}, stop_time=6.0, output_interval=0.5,
+                     outputs=["speed", "acceleration", "front_axle_load", "rear_axle_load"])
+    for u, ax, front, rear in zip(r["speed"], r["acceleration"], r["front_axle_load"], r["rear_axle_load"]):
+        drag = 0.5 * 1.202 * 0.4 * 2.0 * (u + wind) ** 2
+        # Eq. 4.12 for the same state, then the loads from the book's moment balance
+        assert ax == pytest.approx(-(2000 + 2000 * 9.8 * (math.sin(theta) + 0.02 * math.cos(theta)) + drag) / 2000,
+                                   rel=1e-6)
+        want_front, want_rear = _book_axle_loads(2000, 9.8, 1.0, 1.5, 0.6, ax, drag, theta)
+        assert front == pytest.approx(want_front, rel=1e-9) and rear == pytest.approx(want_rear, rel=1e-9)
+
+
+def test_problem_4_1_start_up_slope_and_traction_limit(results):
+    f = results["problem4_1"].figures
+    m, g, f_r, a, b, h, thrust = 1000.0, 10.0, 0.02, 1.0, 1.5, 0.6, 600 / 0.3
+    assert f["start_up_acceleration_m_s2"] == pytest.approx((thrust - f_r * m * g) / m, rel=1e-3)   # 1.8
+    theta = math.asin(0.05)
+    ax = (thrust - m * g * (math.sin(theta) + f_r * math.cos(theta))) / m
+    front, rear = _book_axle_loads(m, g, a, b, h, ax, 0.0, theta)
+    assert f["slope_front_axle_load_n"] == pytest.approx(front, rel=1e-4)
+    assert f["slope_rear_axle_load_n"] == pytest.approx(rear, rel=1e-4)
+    # the problem's own simplification (cos = 1) moves them by about 0.1 %
+    assert f["slope_front_axle_load_n"] == pytest.approx((m * g * b - m * 1.3 * h - m * g * h * 0.05) / (a + b), rel=3e-3)
+
+    # On mu = 0.3 the front axle slips: thrust = mu F_zf, with F_zf lowered by the car's own
+    # acceleration; solve that implicit pair numerically, here, instead of lapsim's closed form.
+    mu = f["slippery_friction_coefficient"]
+
+    def excess(force):
+        ax = (force - f_r * m * g) / m
+        return force - mu * _book_axle_loads(m, g, a, b, h, ax, 0.0, 0.0)[0]
+
+    limited = brentq(excess, 0.0, thrust)
+    assert limited < thrust
+    assert f["slippery_tractive_force_n"] == pytest.approx(limited, rel=1e-4)
+    assert f["slippery_tractive_force_n"] == pytest.approx(mu * f["slippery_front_axle_load_n"], rel=1e-9)
 
 
 # ============================================================================ Ex. 4.6
@@ -289,7 +340,7 @@ def test_cli_prints_the_comparison_and_writes_json_and_report(tmp_path, capsys):
     }.items():
         assert set(fields) <= set(data[key]), key
     assert data["ex4_1"]["method"] == data["ex4_5"]["method"] == "fmu"
-    assert {"ex4_3", "ex4_6", "ex3_2"} <= set(data)
+    assert {"problem4_1", "ex4_3", "ex4_6", "ex3_2"} <= set(data)
     html = report.read_text()
     assert html.count("<img") >= 4 and "Ex. 4.3" in html and "Ex. 3.2" in html
 

@@ -27,6 +27,12 @@ EX4_3_BRAKE_FORCE = 2000.0
 EX4_3_STOPPING_TIME = 9.89            # s, printed (Eq. 4.16 with the drag at the mean speed)
 PROBLEM4_2_BRAKE_FORCE = 1000.0
 
+# Problem 1 of Chapter 4: a FWD car, 600 N.m on the front axle at 0.3 m; (b) a 5 % slope
+# with sin = 0.05 and cos = 1. The book prints no answers; the hand solutions follow.
+PROBLEM4_1 = {"m": 1000.0, "h": 0.6, "a": 1.0, "b": 1.5, "f": 0.02, "g": 10.0, "r_w": 0.3, "T_drive": 600.0}
+PROBLEM4_1_SLOPE = 0.05
+PROBLEM4_1_SLIPPERY_MU = 0.3          # not in the problem: a wet or icy road, where the front axle slips
+
 # Table 4.2's procedure needs two coast-downs; the book prints no speeds. 10 km/h bands
 # (SAE J2263 uses such bands) at high and low speed.
 COAST_DOWN_HIGH_KMH = (100.0, 90.0)

@@ -24,6 +24,7 @@ from ._fmu import ExampleFmu
 
 POINT_MASS_MODEL = "LapSim.Vehicles.PointMassCar"
 BRAKING_MODEL = "LapSim.Longitudinal.Examples.Braking"
+LAUNCH_MODEL = "LapSim.Longitudinal.Examples.Launch"
 STEADY_TURNING_MODEL = "LapSim.Lateral.Examples.SteadyTurning"
 SINE_STEER_MODEL = "LapSim.Lateral.Examples.SineSteer"
 QUARTER_CAR_MODEL = "LapSim.Vertical.Examples.HarmonicRoad"
@@ -77,10 +78,13 @@ def example_4_1(drag_coefficient: float = book.EX4_3["C_d"], rolling_resistance:
 
     with V the mean and a the mean deceleration (V_i - V_f)/t of each test.
     """
-    fmu = _fmu(POINT_MASS_MODEL, fmus)
     parameters = {"mass": mass, "drag_coefficient": drag_coefficient, "frontal_area": frontal_area,
                   "air_density": air_density, "rolling_resistance_u0": rolling_resistance,
                   "rolling_resistance_u1": 0.0, "gravity": gravity}
+    bad = [k for k, v in parameters.items() if k != "rolling_resistance_u1" and not (math.isfinite(v) and v > 0)]
+    if bad:
+        raise LapsimError(f"coast-down: {', '.join(bad)} must be positive finite numbers")
+    fmu = _fmu(POINT_MASS_MODEL, fmus)
     tests = []
     for vi_kmh, vf_kmh in (high_kmh, low_kmh):
         vi, vf = vi_kmh / 3.6, vf_kmh / 3.6
@@ -141,6 +145,45 @@ def example_4_3(fmus: Mapping[str, str] | None = None) -> ExampleResult:
         rows.append((f"{name} stopping distance (Eq. 4.15: {estimate_s:.2f} m)", s_stop, None, "m"))
         series[f"F_b = {force:.0f} N"] = pd.DataFrame({name: result[name] for name in result.dtype.names})
     return ExampleResult("ex4_3", "Ex. 4.3 and Problem 2: braking from 12 m/s", figures, rows, series)
+
+
+# =========================================================================== Problem 4.1
+def _start_up(fmu: ExampleFmu, start_values: Mapping[str, float]) -> dict:
+    """The launch FMU's state just after the start: at 0.1 s the car moves at about 0.2 m/s,
+    past the standstill band where the library fades the rolling resistance out, and the
+    drag is still below 0.1 N."""
+    names = ["speed", "acceleration", "tractive_force", "max_tractive_force", "front_axle_load", "rear_axle_load"]
+    result = fmu.simulate(start_values, stop_time=0.1, output_interval=0.1, outputs=names)
+    return {name: float(result[name][-1]) for name in names}
+
+
+def problem_4_1(fmus: Mapping[str, str] | None = None) -> ExampleResult:
+    """Problem 1 of Chapter 4 through the Launch FMU: start-up acceleration on the flat, axle
+    loads on a 5 % slope, and the front axle's friction limit (TractionLimit) on a slippery road."""
+    fmu = _fmu(LAUNCH_MODEL, fmus)
+    p = book.PROBLEM4_1
+    weight, length, thrust = p["m"] * p["g"], p["a"] + p["b"], p["T_drive"] / p["r_w"]
+    flat = _start_up(fmu, {})
+    slope = _start_up(fmu, {"Theta": math.asin(book.PROBLEM4_1_SLOPE)})
+    slippery = _start_up(fmu, {"mu": book.PROBLEM4_1_SLIPPERY_MU})
+    # Hand solutions, the problem's way (sin = 0.05, cos = 1).
+    hand_a = (thrust - p["f"] * weight) / p["m"]
+    hand_a_slope = (thrust - p["f"] * weight - weight * book.PROBLEM4_1_SLOPE) / p["m"]
+    hand_front = (weight * p["b"] - p["m"] * hand_a_slope * p["h"] - weight * p["h"] * book.PROBLEM4_1_SLOPE) / length
+    figures = {"start_up_acceleration_m_s2": flat["acceleration"],
+               "slope_front_axle_load_n": slope["front_axle_load"], "slope_rear_axle_load_n": slope["rear_axle_load"],
+               "slope_start_up_acceleration_m_s2": slope["acceleration"],
+               "slippery_friction_coefficient": book.PROBLEM4_1_SLIPPERY_MU,
+               "slippery_tractive_force_n": slippery["tractive_force"],
+               "slippery_front_axle_load_n": slippery["front_axle_load"],
+               "demanded_tractive_force_n": thrust, "method": "fmu"}
+    rows = [("Problem 4.1(a) start-up acceleration (ref: hand solution)", flat["acceleration"], hand_a, "m/s2"),
+            ("Problem 4.1(b) front axle load, 5 % slope (ref: cos = 1)", slope["front_axle_load"], hand_front, "N"),
+            ("Problem 4.1(b) rear axle load, 5 % slope (ref: cos = 1)", slope["rear_axle_load"], weight - hand_front, "N"),
+            (f"Problem 4.1 thrust at mu = {book.PROBLEM4_1_SLIPPERY_MU} (ref: mu x front load)",
+             slippery["tractive_force"], book.PROBLEM4_1_SLIPPERY_MU * slippery["front_axle_load"], "N")]
+    return ExampleResult("problem4_1", "Problem 4.1: FWD start-up, axle loads on a slope, traction limit",
+                         figures, rows, note="The book prints no answers; the references are the hand solutions.")
 
 
 # =========================================================================== Ex. 4.5
@@ -301,7 +344,7 @@ def example_4_8(fmus: Mapping[str, str] | None = None) -> ExampleResult:
             for i, f in enumerate(natural_hz)]
     rows += [(f"Ex. 4.8 tyre-deflection peak {i + 1}", f, book.EX4_8_PRINTED_PEAKS_HZ[i], "Hz")
              for i, (f, _) in enumerate(peaks)]
-    rows += [(f"Ex. 4.8 peak {i + 1} gain, harmonic-road simulation (linearisation {gain:.4g})", s, None, "s")
+    rows += [(f"Ex. 4.8 peak {i + 1} gain, simulated (linearised {gain:.4g})", s, None, "s")
              for i, ((_, gain), s) in enumerate(zip(peaks, simulated))]
     return ExampleResult("ex4_8", "Ex. 4.8: quarter-car modes and frequency response", figures, rows,
                          {"frequency response": bode},
@@ -377,7 +420,7 @@ def example_3_2(fmus: Mapping[str, str] | None = None) -> ExampleResult:
                          note="Reference column: -A^-1 B_u of Eq. 3.12 in Table 3.1's units (lb/h, psi, rpm).")
 
 
-EXAMPLES = (example_4_1, example_4_3, example_4_5, example_4_6, example_4_8, example_4_9, example_3_2)
+EXAMPLES = (example_4_1, problem_4_1, example_4_3, example_4_5, example_4_6, example_4_8, example_4_9, example_3_2)
 
 
 def run_examples(fmus: Mapping[str, str] | None = None) -> list[ExampleResult]:
