@@ -1,4 +1,7 @@
-"""The textbook examples' FMUs through fmpy: simulate, and linearise by central differences."""
+"""The textbook examples' FMUs through fmpy: simulate, and linearise by central differences.
+
+FMI 3.0 Model Exchange (the casadi build) and FMI 2.0 Model Exchange (an OpenModelica build).
+"""
 
 from __future__ import annotations
 
@@ -27,8 +30,9 @@ class ExampleFmu:
             raise FmuError(f"FMU not found: {self.path}; build it with 'lapsim build-fmu --all'")
         check_fmu_current(self.path)
         self.description = read_model_description(str(self.path), validate=False)
-        if self.description.modelExchange is None or not self.description.fmiVersion.startswith("3"):
-            raise FmuError(f"{self.path}: expected an FMI 3 Model Exchange FMU")
+        if self.description.modelExchange is None:
+            raise FmuError(f"{self.path}: the FMU has no Model Exchange interface")
+        self.fmi3 = self.description.fmiVersion.startswith("3")
         self.references = {v.name: v.valueReference for v in self.description.modelVariables}
         self.state_names = [d.variable.derivative.name for d in self.description.derivatives]
         self._unzipped = extract(str(self.path), unzipdir=tempfile.mkdtemp(prefix="lapsim-textbook-"))
@@ -63,21 +67,29 @@ class ExampleFmu:
         The textbook models are linear, so a central difference is exact up to rounding for
         any step. Rows and columns follow :attr:`state_names`.
         """
+        from fmpy.fmi2 import FMU2Model
         from fmpy.fmi3 import FMU3Model
 
         parameters = dict(parameters or {})
         self._check_names(parameters)
         md = self.description
-        fmu = FMU3Model(guid=md.guid, unzipDirectory=self._unzipped,
-                        modelIdentifier=md.modelExchange.modelIdentifier, instanceName="lapsim-textbook")
+        kwargs = dict(guid=md.guid, unzipDirectory=self._unzipped,
+                      modelIdentifier=md.modelExchange.modelIdentifier, instanceName="lapsim-textbook")
+        fmu = FMU3Model(**kwargs) if self.fmi3 else FMU2Model(**kwargs)
         fmu.instantiate()
         try:
-            fmu.enterInitializationMode(startTime=0.0)
+            if self.fmi3:
+                fmu.enterInitializationMode(startTime=0.0)
+            else:
+                fmu.setupExperiment(startTime=0.0)
+                fmu.enterInitializationMode()
             if parameters:
-                fmu.setFloat64([self.references[k] for k in parameters], [float(v) for v in parameters.values()])
+                setter = fmu.setFloat64 if self.fmi3 else fmu.setReal
+                setter([self.references[k] for k in parameters], [float(v) for v in parameters.values()])
             fmu.exitInitializationMode()
+            update = fmu.updateDiscreteStates if self.fmi3 else fmu.newDiscreteStates
             while True:
-                needs_update, terminate = fmu.updateDiscreteStates()[:2]
+                needs_update, terminate = update()[:2]
                 if terminate:
                     raise FmuError(f"{self.path}: the FMU requested termination")
                 if not needs_update:
@@ -87,12 +99,13 @@ class ExampleFmu:
             x0 = np.zeros(n)
             dx = np.zeros(n)
             pointer = ctypes.POINTER(ctypes.c_double)
+            derivatives = fmu.getContinuousStateDerivatives if self.fmi3 else fmu.getDerivatives
             fmu.getContinuousStates(x0.ctypes.data_as(pointer), n)
 
             def rates(x):
                 x = np.ascontiguousarray(x, dtype=float)
                 fmu.setContinuousStates(x.ctypes.data_as(pointer), n)
-                fmu.getContinuousStateDerivatives(dx.ctypes.data_as(pointer), n)
+                derivatives(dx.ctypes.data_as(pointer), n)
                 return dx.copy()
 
             jacobian = np.empty((n, n))
