@@ -183,6 +183,24 @@ def test_problem_4_1_start_up_slope_and_traction_limit(results):
     assert f["slippery_tractive_force_n"] == pytest.approx(mu * f["slippery_front_axle_load_n"], rel=1e-9)
 
 
+@pytest.mark.parametrize("sign, axle", [(1, 0), (-1, 1)])
+def test_traction_limit_of_either_driven_axle_solves_its_load_transfer(sign, axle):
+    """FWD (front axle, index 0) and RWD (rear, 1) on mu = 0.3, uphill: the thrust equals mu times
+    the driven axle's load at the acceleration that thrust gives (solved here with brentq)."""
+    fmu = ExampleFmu("LapSim.Longitudinal.Examples.Launch")
+    m, g, f_r, a, b, h, mu, theta = 1000.0, 10.0, 0.02, 1.0, 1.5, 0.6, 0.3, 0.04
+    r = fmu.simulate({"driven_axle_sign": sign, "mu": mu, "Theta": theta}, stop_time=0.1, output_interval=0.1,
+                     outputs=["tractive_force", "front_axle_load", "rear_axle_load"])
+
+    def excess(force):
+        ax = (force - m * g * (math.sin(theta) + f_r * math.cos(theta))) / m
+        return force - mu * _book_axle_loads(m, g, a, b, h, ax, 0.0, theta)[axle]
+
+    assert r["tractive_force"][-1] == pytest.approx(brentq(excess, 0.0, 2000.0), rel=1e-4)
+    loads = (r["front_axle_load"][-1], r["rear_axle_load"][-1])
+    assert r["tractive_force"][-1] == pytest.approx(mu * loads[axle], rel=1e-9)
+
+
 # ============================================================================ Ex. 4.6
 def _ex4_6_reference(t, u):
     """Ex4_6a.m and Ex4_6b.m, transcribed, simulated with scipy.signal.lsim."""
