@@ -21,7 +21,7 @@ from scipy.optimize import brentq, minimize_scalar
 from lapsim.build import VARIANTS, build_fmu, default_fmu_path, fmu_source_hash
 from lapsim.cli import main
 from lapsim.errors import LapsimError
-from lapsim.modelica import LIBRARY_NAME, MODELICA_DIR, source_hash
+from lapsim.build import LIBRARY_NAME, MODELICA_DIR, source_hash
 from lapsim.textbook import (
     ExampleFmu,
     axle_cornering_stiffness,

@@ -432,7 +432,7 @@ def _cmd_identify(args) -> int:
 
 
 def _cmd_textbook(args) -> int:
-    from .textbook import report_html, results_json, run_examples, summary_lines
+    from ..textbook import report_html, results_json, run_examples, summary_lines
 
     _check_distinct_outputs(json=args.json, report=args.report)
     _check_writable(json=args.json, report=args.report)

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import math
 
+from ..units import RPM
+
 # English units of Chapter 3 and Ex. 4.5, in SI.
 POUND_KG = 0.45359237
 HOUR_S = 3600.0
@@ -16,7 +18,7 @@ PSI_PA = 6894.757293168
 FOOT_POUND_NM = 1.3558179483314004
 INCH_HG_PA = 3386.389
 MPH_M_S = 0.44704
-RPM_RAD_S = math.pi / 30.0
+RPM_RAD_S = RPM
 DEG_RAD = math.pi / 180.0
 
 # ------------------------------------------------------------------ Ex. 4.1 and Ex. 4.3's car

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..build import default_fmu_path
 from ..errors import FmuError
-from ..fmu import check_fmu_current
+from ..solvers.fmu import check_fmu_current
 
 
 class ExampleFmu:

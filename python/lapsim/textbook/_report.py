@@ -9,7 +9,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..report import html_report, new_figure
+from ..reporting import html_report, new_figure
 from ._examples import ExampleResult
 
 
