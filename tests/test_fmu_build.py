@@ -1,6 +1,5 @@
 """The Modelica -> FMU build: interface contract, validation, staleness, reproducibility, errors."""
 
-import re
 import shutil
 import xml.etree.ElementTree as ET
 import zipfile
@@ -10,7 +9,7 @@ import fmpy
 import pytest
 from fmpy.validation import validate_fmu
 
-from lapsim.build import HASH_MEMBER, build_fmu, default_fmu_path, fmu_source_hash
+from lapsim.build import DEFAULT_MODEL, HASH_MEMBER, build_fmu, build_fmus, default_fmu_path, fmu_source_hash, generation_date
 from lapsim.errors import BuildError, FmuError
 from lapsim.solvers.fmu import CarFmu, check_fmu_current
 from lapsim.build import LIBRARY_NAME, MODELICA_DIR, source_hash
@@ -32,9 +31,10 @@ OUTPUTS = ["v", "s", "a_x", "engine_speed", "engine_torque", "traction_force", "
 VARIANTS = ["LapSim.Vehicles.PointMassCar", "LapSim.Vehicles.ExtendedCar"]
 
 
+@pytest.mark.parametrize("version", ["3.0", "2.0"])
 @pytest.mark.parametrize("model", VARIANTS)
-def test_committed_fmus_match_the_modelica_sources(model):
-    fmu = default_fmu_path(model)
+def test_committed_fmus_match_the_modelica_sources(model, version):
+    fmu = default_fmu_path(model, version)
     assert fmu.is_file(), f"{fmu} is missing: run lapsim build-fmu --all"
     assert fmu_source_hash(fmu) == source_hash(LIBRARY), "stale FMU: run lapsim build-fmu --all and commit it"
 
@@ -44,7 +44,8 @@ def test_committed_fmus_validate_and_dump(model, capsys):
     fmu = str(default_fmu_path(model))
     assert validate_fmu(fmu) == []
     fmpy.dump(fmu)
-    assert "Model Exchange" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "Model Exchange" in out and "Co-Simulation" in out
 
 
 def test_interface_contract():
@@ -63,19 +64,27 @@ def test_interface_contract():
     assert by_name["v"].unit == "m/s" and by_name["engine_speed"].unit == "rad/s"
 
 
-def _description_without_timestamp(fmu: Path) -> str:
-    with zipfile.ZipFile(fmu) as archive:
-        xml = archive.read("modelDescription.xml").decode()
-    return re.sub(r'generationDateAndTime="[^"]*"', "", xml)
+def test_rebuild_leaves_the_committed_fmus_byte_identical(tmp_path, monkeypatch):
+    """Both FMI versions, rebuilt from unchanged sources, equal the committed files bit for bit."""
+    monkeypatch.delenv("SOURCE_DATE_EPOCH", raising=False)
+    outputs = {version: tmp_path / version / "car.fmu" for version in ("3.0", "2.0")}
+    build_fmus(DEFAULT_MODEL, outputs)
+    for version, path in outputs.items():
+        assert validate_fmu(str(path)) == []
+        assert path.read_bytes() == default_fmu_path(DEFAULT_MODEL, version).read_bytes(), version
+    assert fmu_source_hash(outputs["3.0"]) == source_hash(LIBRARY)
 
 
-def test_rebuild_in_a_temporary_folder_is_reproducible(tmp_path):
-    first = build_fmu(output=tmp_path / "a.fmu")
-    second = build_fmu(output=tmp_path / "b.fmu")
-    assert validate_fmu(str(first)) == []
-    assert _description_without_timestamp(first) == _description_without_timestamp(second)
-    assert _description_without_timestamp(first) == _description_without_timestamp(COMMITTED)
-    assert fmu_source_hash(first) == source_hash(LIBRARY)
+def test_generation_date_comes_from_source_date_epoch_only(monkeypatch):
+    monkeypatch.delenv("SOURCE_DATE_EPOCH", raising=False)
+    assert generation_date() is None
+    with zipfile.ZipFile(COMMITTED) as archive:
+        assert "generationDateAndTime" not in archive.read("modelDescription.xml").decode()
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "1800000000")
+    assert generation_date() == "2027-01-15T08:00:00Z"
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "yesterday")
+    with pytest.raises(BuildError, match="SOURCE_DATE_EPOCH"):
+        generation_date()
 
 
 def _library_copy(tmp_path) -> Path:

@@ -10,4 +10,6 @@ model EquivalentInertia "Rotating wheels and driveline as an extra mass on the c
 equation
   equivalent_mass = (wheels_inertia + crankshaft_inertia * overall_ratio ^ 2) / radius ^ 2;
   f_resist = equivalent_mass * acceleration;
+  annotation(Documentation(info="<html><p>Rotating wheels and driveline as an extra mass on the chassis (textbook Eq. 4.17): <pre>m_eq = (J_wheels + J_crank i^2) / R^2
+F = m_eq a</pre></p></html>"));
 end EquivalentInertia;

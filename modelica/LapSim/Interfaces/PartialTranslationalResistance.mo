@@ -4,4 +4,5 @@ partial model PartialTranslationalResistance "Force element to the ground that o
   LapSim.Types.Force f_resist "Resisting force, positive when it opposes forward motion";
 equation
   port.f = f_resist;
+  annotation(Documentation(info="<html><p>Force element to the ground: <pre>port.f = f_resist</pre> positive f_resist opposes forward motion.</p></html>"));
 end PartialTranslationalResistance;

@@ -17,9 +17,9 @@ model LongitudinalVehicle "Textbook longitudinal vehicle m du/dt = F_x - W sin(T
   input Real road_grade(unit = "rad") "Road grade angle Theta, positive uphill";
   LapSim.Components.PointMass body(m = mass);
   LapSim.Longitudinal.TractiveForce traction(force = tractive_force);
-  LapSim.Components.Brake brake(brake_force = braking_force);
+  LapSim.Components.Brake brake(commanded_force = braking_force);
   LapSim.Components.AerodynamicLoad drag(rho = air_density, cd = drag_coefficient, area = frontal_area,
-    wind = wind_speed, heading = 0);
+    wind = wind_speed, travel_heading = 0);
   LapSim.Components.LoadedRollingResistance rolling(m = mass, g = gravity, u0 = rolling_coefficient, u1 = 0,
     downforce = 0, grade = road_grade);
   LapSim.Components.GradeResistance slope(m = mass, g = gravity, grade = road_grade);

@@ -13,4 +13,5 @@ package Types "Physical quantities with SI units"
   type Efficiency = Real(final quantity="Efficiency", final unit="1", min=0, max=1);
   type RollingCoefficientQuadratic = Real(final quantity="RollingCoefficientQuadratic", final unit="s2/m2");
   type GearIndex = Real(final quantity="GearIndex", final unit="1");
+  annotation(Documentation(info="<html><p>Physical quantities with SI units; every variable of the library has one of these units.</p></html>"));
 end Types;

@@ -19,15 +19,17 @@ model ExtendedCar "Point-mass car with the diagnosis effects; every effect is of
 
   LapSim.Components.Engine engine(n_table = 16, speed_table = engine_speed_table,
     torque_table = engine_torque_table, speed_limit = rev_limit, braking_torque = engine_braking_torque,
-    torque_factor = torque_scale);
+    torque_factor = torque_scale, throttle_position = throttle);
   LapSim.Components.AerodynamicLoad aero(rho = air_density, cd = drag_coefficient, area = frontal_area,
-    cl_area = lift_coefficient_area, wind = wind_speed, wind_from = wind_direction);
+    cl_area = lift_coefficient_area, wind = wind_speed, wind_from = wind_direction,
+    travel_heading = heading);
   LapSim.Components.LoadedRollingResistance rolling(m = mass, g = gravity, u0 = rolling_resistance_u0,
-    u1 = rolling_resistance_u1);
-  LapSim.Components.CorneringDrag cornering(m = mass, compliance = cornering_compliance);
-  LapSim.Components.GradeResistance slope(m = mass, g = gravity);
+    u1 = rolling_resistance_u1, downforce = aero.downforce, grade = road_grade);
+  LapSim.Components.CorneringDrag cornering(m = mass, compliance = cornering_compliance,
+    path_curvature = curvature);
+  LapSim.Components.GradeResistance slope(m = mass, g = gravity, grade = road_grade);
   LapSim.Components.EquivalentInertia rotating(crankshaft_inertia = engine_inertia, wheels_inertia = wheel_inertia,
-    radius = wheel_radius);
+    radius = wheel_radius, overall_ratio = gearbox.ratio * final_drive_ratio, acceleration = body.a);
 equation
   connect(engine.crankshaft, gearbox.port_a);
   connect(aero.port, body.port);
@@ -35,14 +37,6 @@ equation
   connect(cornering.port, body.port);
   connect(slope.port, body.port);
   connect(rotating.port, body.port);
-  engine.throttle = throttle;
-  aero.heading = heading;
-  rolling.downforce = aero.downforce;
-  rolling.grade = road_grade;
-  cornering.curvature = curvature;
-  slope.grade = road_grade;
-  rotating.overall_ratio = gearbox.ratio * final_drive_ratio;
-  rotating.acceleration = body.a;
   engine_speed = engine.engine_speed;
   engine_torque = engine.torque;
   drag_force = aero.f_resist;
@@ -50,4 +44,6 @@ equation
   downforce = aero.downforce;
   cornering_force = cornering.f_resist;
   grade_force = slope.f_resist;
+  annotation(experiment(StartTime = 0, StopTime = 60, Tolerance = 1e-6, Interval = 0.05),
+    Documentation(info="<html><p>The point-mass car with the diagnosis effects, each off at its default: <pre>(m + m_eq) dv/dt = F_e - F_d(v_air) - F_r(F_z) - F_c - F_g - F_b</pre> downforce loads the tyres, wind changes the airspeed, the cornering drag and the grade resist, rotating inertia adds mass.</p></html>"));
 end ExtendedCar;

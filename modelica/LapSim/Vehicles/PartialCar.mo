@@ -1,8 +1,9 @@
 within LapSim.Vehicles;
 partial model PartialCar "Powertrain, chassis and brake with the lapsim FMU interface; resistances are added by the variants"
   // Tunable parameters; their names are the FMU interface contract (see README).
-  // Component parameters are named differently from these on purpose: pymoca 0.12 resolves
-  // a modifier such as engine(rev_limit = rev_limit) inside the component, binding it to itself.
+  // Component parameters and inputs are named differently from these on purpose: pymoca 0.12
+  // resolves a modifier such as engine(rev_limit = rev_limit) inside the component, binding it
+  // to itself.
   parameter LapSim.Types.Mass mass = 1150 "Vehicle mass with driver";
   parameter LapSim.Types.Ratio drag_coefficient = 0.40 "Aerodynamic drag coefficient Cd";
   parameter LapSim.Types.Area frontal_area = 2.0 "Frontal area A";
@@ -26,8 +27,8 @@ partial model PartialCar "Powertrain, chassis and brake with the lapsim FMU inte
   input LapSim.Types.Force brake_force "Brake force at the tyres";
   input LapSim.Types.GearIndex gear "Engaged gear, 0 neutral, 1..6";
 
-  output LapSim.Types.Velocity v(start = 0) "Forward speed (state)";
-  output LapSim.Types.Length s(start = 0) "Distance travelled (state)";
+  output LapSim.Types.Velocity v(start = 0, fixed = true) "Forward speed (state)";
+  output LapSim.Types.Length s(start = 0, fixed = true) "Distance travelled (state)";
   output LapSim.Types.Acceleration a_x "Forward acceleration";
   output LapSim.Types.AngularVelocity engine_speed "Engine speed";
   output LapSim.Types.Torque engine_torque "Net engine torque";
@@ -35,24 +36,21 @@ partial model PartialCar "Powertrain, chassis and brake with the lapsim FMU inte
   output LapSim.Types.Force drag_force "Aerodynamic drag F_d";
   output LapSim.Types.Force rolling_force "Rolling resistance F_r";
 
-  LapSim.Components.Gearbox gearbox(ratios = gear_ratio);
+  LapSim.Components.Gearbox gearbox(ratios = gear_ratio, engaged_gear = gear);
   LapSim.Components.IdealGear final_drive(ratio = final_drive_ratio);
   LapSim.Components.DrivelineEfficiency driveline(efficiency = driveline_efficiency);
   LapSim.Components.Wheel wheel(radius = wheel_radius);
   LapSim.Components.PointMass body(m = mass);
-  LapSim.Components.Brake brake;
+  LapSim.Components.Brake brake(commanded_force = brake_force);
 equation
   connect(gearbox.port_b, final_drive.port_a);
   connect(final_drive.port_b, driveline.port_a);
   connect(driveline.port_b, wheel.axle);
   connect(wheel.contact, body.port);
   connect(brake.port, body.port);
-  gearbox.gear = gear;
-  brake.brake_force = brake_force;
   v = body.v;
   s = body.s;
   a_x = body.a;
   traction_force = wheel.thrust;
-  annotation(Documentation(info="<html><p>Inputs throttle, brake_force and gear come from a driver
-controller outside the FMU; discrete decisions stay out of the model.</p></html>"));
+  annotation(Documentation(info="<html><p>Powertrain, chassis and brake of the point-mass car. Inputs throttle, brake_force and gear come from a driver controller outside the FMU; discrete decisions stay out of the model. The chassis obeys <pre>m dv/dt = F_e - F_resistances - F_b,  ds/dt = v</pre></p></html>"));
 end PartialCar;

@@ -11,6 +11,7 @@ import importlib
 from ._sources import (
     DEFAULT_MODEL,
     EXTENDED_MODEL,
+    FMI_VERSIONS,
     FMU_DIR,
     HASH_MEMBER,
     LIBRARY_NAME,
@@ -30,6 +31,8 @@ _COMPILER = {
     "flatten": "_modelica",
     "causalize": "_causalize",
     "build_fmu": "_fmu_build",
+    "build_fmus": "_fmu_build",
+    "generation_date": "_fmu_build",
     "main_build": "_fmu_build",
 }
 
@@ -50,6 +53,7 @@ def __getattr__(name):
 __all__ = [
     "DEFAULT_MODEL",
     "EXTENDED_MODEL",
+    "FMI_VERSIONS",
     "FMU_DIR",
     "FlatModel",
     "FlatVariable",
@@ -58,6 +62,8 @@ __all__ = [
     "MODELICA_DIR",
     "VARIANTS",
     "build_fmu",
+    "build_fmus",
+    "generation_date",
     "causalize",
     "default_fmu_path",
     "flatten",

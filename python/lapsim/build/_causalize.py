@@ -35,6 +35,9 @@ class ExplicitModel:
     output_variables: dict[str, FlatVariable]
     event_indicators: list[ca.MX] = field(default_factory=list)
     experiment: dict[str, float] = field(default_factory=dict)
+    # Modelica asserts: each expression is 1 when its condition holds; the message says what failed
+    checks: list[ca.MX] = field(default_factory=list)
+    check_messages: list[str] = field(default_factory=list)
 
 
 def _sparsity_to_scipy(sp: ca.Sparsity) -> csr_matrix:
@@ -192,6 +195,13 @@ def causalize(flat: FlatModel) -> ExplicitModel:
             seen.add(str(explicit))
             indicators.append(explicit)
     model.event_indicators = indicators
+    for name, message in flat.assertions.items():
+        check = value_of[name]
+        if ca.depends_on(check, dynamic):
+            raise BuildError(f"{flat.name}: assert on {name.rsplit('.', 1)[0]} depends on states or inputs; "
+                             "only parameter asserts are supported")
+        model.checks.append(check)
+        model.check_messages.append(message)
     return model
 
 

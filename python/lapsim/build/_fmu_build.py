@@ -1,26 +1,27 @@
-"""Build an FMU from the Modelica library: ``lapsim build-fmu``.
+"""Build FMUs from the Modelica library: ``lapsim build-fmu``.
 
-With OpenModelica's ``omc`` on PATH the build uses it (``buildModelFMU``, FMI 2.0, ME and
-CS). Otherwise: pymoca flattens (``lapsim.build._modelica``), ``lapsim.build._causalize`` solves for
-der(x), and casadi's ``DaeBuilder`` generates and compiles an FMI 3.0 Model Exchange FMU.
+With OpenModelica's ``omc`` on PATH the build uses it (``buildModelFMU``, ME and CS).
+Otherwise: pymoca flattens (``lapsim.build._modelica``), ``lapsim.build._causalize`` solves for der(x),
+and ``lapsim.build._fmi_export`` writes FMI 3.0 and FMI 2.0 FMUs, each with Model Exchange and
+Co-Simulation, from one CasADi code generation and one compile of the shared runtime.
 
-Either way the FMU carries the SHA-256 of the Modelica sources in
+Every FMU carries the SHA-256 of the Modelica sources in
 ``extra/org.lapsim.build/sources.sha256`` (and in the model description's ``version``), so a
 stale FMU can be detected, and the archive is written with fixed timestamps through a
-temporary file, so a failed build never leaves half an FMU behind.
+temporary file, so a failed build never leaves half an FMU behind and a rebuild of
+unchanged sources is byte-identical.
+
+``VARIANTS`` is the build's table of models: ``lapsim build-fmu --all`` builds each row.
 """
 
 from __future__ import annotations
 
-import contextlib
-import hashlib
 import io
 import os
 import shutil
 import subprocess
 import tempfile
 import time
-import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
@@ -31,6 +32,7 @@ from lapsim.build._modelica import flatten
 from lapsim.build._sources import (  # noqa: F401 (re-exported)
     DEFAULT_MODEL,
     EXTENDED_MODEL,
+    FMI_VERSIONS,
     HASH_MEMBER,
     LIBRARY_NAME,
     MODELICA_DIR,
@@ -88,20 +90,44 @@ def build_fmu(
     output: str | os.PathLike | None = None,
     library: str | os.PathLike = MODELICA_DIR / LIBRARY_NAME,
     backend: str = "auto",
+    fmi_version: str = "3.0",
 ) -> Path:
-    """Compile ``model_name`` to an FMU at ``output`` and return its path."""
+    """Compile ``model_name`` to one FMU (ME and CS) at ``output`` and return its path."""
+    output = Path(output) if output is not None else default_fmu_path(model_name, fmi_version)
+    return build_fmus(model_name, {fmi_version: output}, library, backend)[0]
+
+
+def build_fmus(
+    model_name: str,
+    outputs: dict[str, str | os.PathLike] | None = None,
+    library: str | os.PathLike = MODELICA_DIR / LIBRARY_NAME,
+    backend: str = "auto",
+) -> list[Path]:
+    """Build ``model_name`` once for several FMI versions: ``{"3.0": path, "2.0": path}``.
+
+    Without ``outputs`` both versions go to their default places under fmu/. Every FMU is
+    written only after all of them compiled, each through a temporary file.
+    """
     library = Path(library)
-    output = Path(output) if output is not None else default_fmu_path(model_name)
+    if outputs is None:
+        outputs = {v: default_fmu_path(model_name, v) for v in FMI_VERSIONS}
+    from lapsim.build._fmi_export import target_for
+
+    targets = [target_for(v) for v in outputs]
     if backend not in ("auto", "omc", "casadi"):
         raise BuildError(f"unknown build backend {backend!r}: use auto, omc or casadi")
     if backend == "omc" or (backend == "auto" and shutil.which("omc")):
         if not shutil.which("omc"):
             raise BuildError("backend 'omc' requested but omc is not on PATH")
-        members = _build_with_omc(model_name, library)
+        archives = {t.version: _build_with_omc(model_name, library, t.version) for t in targets}
     else:
-        members = _build_with_casadi(model_name, library)
-    members[HASH_MEMBER] = (source_hash(library) + "\n").encode()
-    return atomic_write_bytes(output, _zip(members))
+        archives = _build_with_casadi(model_name, library, targets)
+    written = []
+    for version, output in outputs.items():
+        members = archives[version]
+        members[HASH_MEMBER] = (source_hash(library) + "\n").encode()
+        written.append(atomic_write_bytes(Path(output), _zip(members)))
+    return written
 
 
 def _zip(members: dict[str, bytes]) -> bytes:
@@ -115,13 +141,13 @@ def _zip(members: dict[str, bytes]) -> bytes:
     return buffer.getvalue()
 
 
-def _build_with_omc(model_name: str, library: Path) -> dict[str, bytes]:
+def _build_with_omc(model_name: str, library: Path, fmi_version: str) -> dict[str, bytes]:
     identifier = fmu_identifier(model_name)
     with tempfile.TemporaryDirectory(prefix="lapsim-omc-") as work:
         script = Path(work) / "build.mos"
         script.write_text(
             f'loadFile("{(library / "package.mo").as_posix()}"); getErrorString();\n'
-            f'buildModelFMU({model_name}, version="2.0", fmuType="me_cs", fileNamePrefix="{identifier}"); '
+            f'buildModelFMU({model_name}, version="{fmi_version}", fmuType="me_cs", fileNamePrefix="{identifier}"); '
             "getErrorString();\n"
         )
         result = subprocess.run(["omc", script.name], cwd=work, capture_output=True, text=True)
@@ -133,56 +159,55 @@ def _build_with_omc(model_name: str, library: Path) -> dict[str, bytes]:
             return {name: archive.read(name) for name in archive.namelist() if not name.endswith("/")}
 
 
-def _build_with_casadi(model_name: str, library: Path) -> dict[str, bytes]:
+def generation_date() -> str | None:
+    """``generationDateAndTime`` from SOURCE_DATE_EPOCH, or none at all.
+
+    The attribute is optional in FMI 2 and 3. The build clock, the files' modification times
+    or a commit date would each change fmu/ on a rebuild of unchanged sources (a fresh
+    checkout has new mtimes; committing changes the commit date), so without an explicit
+    SOURCE_DATE_EPOCH (reproducible-builds.org) the FMU carries no date.
+    """
+    epoch = os.environ.get("SOURCE_DATE_EPOCH")
+    if epoch is None:
+        return None
+    try:
+        stamp = time.gmtime(int(epoch))
+    except (ValueError, OverflowError, OSError):
+        raise BuildError(f"SOURCE_DATE_EPOCH={epoch!r} is not a Unix time in seconds") from None
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", stamp)
+
+
+def _build_with_casadi(model_name: str, library: Path, targets) -> dict[str, dict[str, bytes]]:
     import casadi as ca
-    import fmpy
+    import pymoca
 
     from lapsim.build._causalize import causalize
+    from lapsim.build._fmi_export import ExportedModel, compile_binaries, export_model, instantiation_token, model_header
 
     model = causalize(flatten(model_name, library))
     identifier = fmu_identifier(model_name)
-    dae = ca.DaeBuilder(identifier)
-
-    def options(variable, **extra):
-        opts = {k: v for k, v in extra.items() if v is not None}
-        if variable.unit:
-            opts["unit"] = variable.unit
-        if variable.description:
-            opts["description"] = variable.description
-        return opts
-
     _expand_to_scalar_graph(model)
-    for p in model.parameters:
-        dae.add(p.name, "parameter", "tunable", p.symbol, options(p, start=p.start))
-    for u in model.inputs:
-        low, high = _INPUT_RANGES.get(u.name, (None, None))
-        dae.add(u.name, "input", "continuous", u.symbol, options(u, start=u.start, min=low, max=high))
-    for x in model.states:
-        dae.add(x.name, "output", "continuous", x.symbol, options(x, start=x.start, initial="exact"))
-    for name, expression in model.outputs.items():
-        variable = model.output_variables[name]
-        symbol = ca.MX.sym(name)
-        dae.add(name, "output", "continuous", symbol, options(variable))
-        dae.eq(symbol, expression)
-    for x, derivative in zip(model.states, model.state_derivatives):
-        dae.eq(dae.der(x.symbol), derivative)
-    for indicator in model.event_indicators:
-        dae.when(indicator < 0, [])
-
-    include = Path(fmpy.__file__).parent / "c-code"
-    with tempfile.TemporaryDirectory(prefix="lapsim-fmu-") as work, contextlib.chdir(work):
-        try:
-            files = dae.export_fmu({"no_warning": True})
-            files = dae.compile_fmu(files, {"include_dirs": [str(include)]})
-        except RuntimeError as error:
-            lines = [l for l in str(error).splitlines() if l.strip()]
-            raise BuildError(f"casadi could not compile {model_name}: {lines[-1] if lines else error}") from None
-        members = {archive: Path(local).read_bytes() for local, archive in files.items()}
-    members = {name.removeprefix("./"): data for name, data in members.items()}
-    members["modelDescription.xml"] = _finish_model_description(
-        members["modelDescription.xml"], model_name, source_hash(library), model.experiment
+    variables, model_c, counts, sizes = export_model(model, identifier, _INPUT_RANGES, _BASE_UNITS)
+    unknown = sorted({v.unit for v in variables if v.unit} - set(_BASE_UNITS))
+    if unknown:
+        raise BuildError(f"{model_name}: no SI definition for unit(s) {', '.join(unknown)}")
+    sources_sha256 = source_hash(library)
+    token = instantiation_token({"lapsim_model.c": model_c}, variables, sources_sha256)
+    exported = ExportedModel(
+        identifier=identifier,
+        model_name=model_name,
+        variables=variables,
+        sources={"lapsim_model.c": model_c, "lapsim_model.h": model_header(variables, counts, sizes, token, identifier, model.check_messages)},
+        token=token,
+        experiment=model.experiment,
+        units=_BASE_UNITS,
+        generation_tool=f"lapsim {__version__} (pymoca {pymoca.__version__}, CasADi {ca.__version__})",
+        version=f"modelica-sha256:{sources_sha256}",
+        generation_date=generation_date(),
     )
-    return members
+    with tempfile.TemporaryDirectory(prefix="lapsim-fmu-") as work:
+        binaries = compile_binaries(exported, targets, Path(work))
+    return {t.version: t.members(exported, binaries[t.version_tag]) for t in targets}
 
 
 def _expand_to_scalar_graph(model) -> None:
@@ -196,63 +221,22 @@ def _expand_to_scalar_graph(model) -> None:
 
     symbols = [v.symbol for v in model.states + model.inputs + model.parameters]
     names = list(model.outputs)
-    expressions = list(model.state_derivatives) + [model.outputs[n] for n in names] + list(model.event_indicators)
+    expressions = (list(model.state_derivatives) + [model.outputs[n] for n in names] + list(model.event_indicators)
+                   + list(model.checks))
     expanded = ca.Function("lapsim_model", symbols, expressions).expand()
     results = expanded.call(symbols)
-    n_x, n_y = len(model.state_derivatives), len(names)
+    n_x, n_y, n_z = len(model.state_derivatives), len(names), len(model.event_indicators)
     model.state_derivatives = results[:n_x]
     model.outputs = dict(zip(names, results[n_x : n_x + n_y]))
-    model.event_indicators = results[n_x + n_y :]
+    model.event_indicators = results[n_x + n_y : n_x + n_y + n_z]
+    model.checks = results[n_x + n_y + n_z :]
 
 
-def _finish_model_description(xml: bytes, model_name: str, sources_sha256: str, experiment) -> bytes:
-    """Make casadi's model description pass fmpy's validation and carry the build facts."""
-    import casadi as ca
-    import pymoca
-
-    root = ET.fromstring(xml)
-    # casadi's helper variables (__assign__der(v)__) are legal only with flat naming.
-    root.set("variableNamingConvention", "flat")
-    root.set("generationTool", f"lapsim {__version__} (pymoca {pymoca.__version__}, CasADi {ca.__version__})")
-    root.set("description", f"{model_name} from the lapsim Modelica library")
-    root.set("version", f"modelica-sha256:{sources_sha256}")
-
-    variables = root.find("ModelVariables")
-    units = sorted({v.get("unit") for v in variables if v.get("unit")})
-    unknown = [u for u in units if u not in _BASE_UNITS]
-    if unknown:
-        raise BuildError(f"{model_name}: no SI definition for unit(s) {', '.join(unknown)}")
-    definitions = ET.Element("UnitDefinitions")
-    for unit in units:
-        element = ET.SubElement(definitions, "Unit", name=unit)
-        ET.SubElement(element, "BaseUnit", {k: str(v) for k, v in _BASE_UNITS[unit].items()})
-    position = list(root).index(variables)
-    root.insert(position, definitions)
-    if experiment:
-        names = {"StartTime": "startTime", "StopTime": "stopTime", "Tolerance": "tolerance", "Interval": "stepSize"}
-        attrs = {names[k]: repr(float(v)) for k, v in experiment.items() if k in names}
-        root.insert(position + 1, ET.Element("DefaultExperiment", attrs))
-
-    # States start at their given values (initial="exact"), so they are no initial unknowns.
-    exact = {v.get("valueReference") for v in variables if v.get("initial") == "exact"}
-    structure = root.find("ModelStructure")
-    for element in list(structure):
-        if element.tag == "InitialUnknown" and element.get("valueReference") in exact:
-            structure.remove(element)
-    # casadi draws a random token; the binary never checks it, so derive it from the
-    # description itself and two builds of the same sources agree.
-    root.set("instantiationToken", "")
-    stamp = root.attrib.pop("generationDateAndTime", None)
-    ET.indent(root, space="  ")
-    token = hashlib.sha256(ET.tostring(root, encoding="utf-8")).hexdigest()[:32]
-    root.set("instantiationToken", token)
-    if stamp is not None:
-        root.set("generationDateAndTime", stamp)
-    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
-
-
-def main_build(model_name: str, output: str | None, backend: str) -> Path:
+def main_build(model_name: str, output: str | None, backend: str) -> list[Path]:
+    """``lapsim build-fmu``: both FMI versions to fmu/, or FMI 3.0 to ``output``."""
     start = time.perf_counter()
-    path = build_fmu(model_name, output, backend=backend)
-    print(f"built {path} in {time.perf_counter() - start:.2f} s")
-    return path
+    paths = [build_fmu(model_name, output, backend=backend)] if output else build_fmus(model_name, backend=backend)
+    for path in paths:
+        print(f"built {path}")
+    print(f"{model_name}: {time.perf_counter() - start:.2f} s")
+    return paths

@@ -55,6 +55,32 @@ class FlatModel:
     residuals: list[ca.MX]
     descriptions: dict[str, str] = field(default_factory=dict)
     experiment: dict[str, float] = field(default_factory=dict)
+    assertions: dict[str, str] = field(default_factory=dict)  # check variable -> message
+
+
+# pymoca 0.12 cannot flatten assert(); each is rewritten as a 0/1 check variable
+# ``lapsim_assert_<k> = if condition then 1 else 0`` and enforced by the FMU runtime.
+ASSERT_PREFIX = "lapsim_assert_"
+_ASSERT = re.compile(r'\bassert\s*\(\s*(?P<condition>[^;"]*?)\s*,\s*"(?P<message>[^"]*)"\s*\)\s*;', re.S)
+
+
+def _lift_asserts(text: str, where, messages: dict[str, str]) -> str:
+    """Rewrite each ``assert(condition, "message");`` of one class file as a check variable,
+    keeping the line count so that errors still name the right line."""
+    declarations = []
+
+    def lift(match: re.Match) -> str:
+        name = f"{ASSERT_PREFIX}{len(messages) + 1}"
+        messages[name] = f"{match.group('message')} ({where})"
+        declarations.append(f"Real {name};")
+        newlines = "\n" * match.group(0).count("\n")
+        return f"{name} = if {match.group('condition')} then 1 else 0;{newlines}"
+
+    text = _ASSERT.sub(lift, text)
+    if declarations:
+        text = re.sub(r"^(\s*)equation\b", lambda m: m.group(1) + " ".join(declarations) + " equation", text,
+                      count=1, flags=re.M)
+    return text
 
 
 def _strip_comments_and_strings(text: str) -> str:
@@ -66,9 +92,10 @@ def _strip_comments_and_strings(text: str) -> str:
     return re.sub(r'//[^\n]*|/\*.*?\*/|"(?:\\.|[^"\\])*"', blank, text, flags=re.S)
 
 
-def parse_library(library: Path):
+def parse_library(library: Path, assertions: dict[str, str] | None = None):
     """Parse every file on its own, so errors name the file and line, and reject unsupported
-    constructs. Returns the merged pymoca tree."""
+    constructs. Returns the merged pymoca tree; the messages of the lifted asserts go into
+    ``assertions``."""
     import pymoca.parser
 
     library = Path(library)
@@ -80,7 +107,8 @@ def parse_library(library: Path):
         text = path.read_text(encoding="utf-8")
         where = path.relative_to(library.parent) if library.parent in path.parents else path
         try:
-            parsed = pymoca.parser.parse(text, bypass_cache=True)
+            lifted = _lift_asserts(text, where, assertions if assertions is not None else {})
+            parsed = pymoca.parser.parse(lifted, bypass_cache=True)
         except pymoca.parser.ModelicaSyntaxError as error:
             match = re.search(r"line (\d+)", str(error))
             line = match.group(1) if match else "?"
@@ -191,7 +219,8 @@ def flatten(model_name: str, library: Path = MODELICA_DIR / LIBRARY_NAME) -> Fla
     if not library.is_dir():
         raise BuildError(f"Modelica library not found: {library}")
     model_path = _model_file(library, model_name)
-    tree = parse_library(library)
+    assertions: dict[str, str] = {}
+    tree = parse_library(library, assertions)
     try:
         with _pymoca_shims(tree, model_name):
             model = generate_model(tree, model_name, {"replace_constants": True})
@@ -204,7 +233,13 @@ def flatten(model_name: str, library: Path = MODELICA_DIR / LIBRARY_NAME) -> Fla
         raise BuildError(f"{model_path}: pymoca cannot flatten {model_name}: {first}") from None
 
     descriptions, experiment = _annotations(model_path)
-    return _to_flat_model(model, model_name, descriptions, experiment)
+    flat = _to_flat_model(model, model_name, descriptions, experiment)
+    # each instance of a class gets its own check: comp.lapsim_assert_3 -> message 3
+    for a in flat.algebraics:
+        local = a.name.rsplit(".", 1)[-1]
+        if local in assertions:
+            flat.assertions[a.name] = f"{assertions[local]} [{a.name.rsplit('.', 1)[0] if '.' in a.name else model_name}]"
+    return flat
 
 
 def _numeric(value) -> np.ndarray | None:

@@ -18,6 +18,8 @@ MODELICA_DIR = Path(__file__).resolve().parents[3] / "modelica"
 FMU_DIR = Path(__file__).resolve().parents[3] / "fmu"
 DEFAULT_MODEL = "LapSim.Vehicles.PointMassCar"
 EXTENDED_MODEL = "LapSim.Vehicles.ExtendedCar"
+# The build's table of models: ``build-fmu --all`` compiles each row to fmu/<identifier>.fmu
+# (FMI 3.0) and fmu/fmi2/<identifier>.fmu (FMI 2.0).
 VARIANTS = (
     DEFAULT_MODEL,
     EXTENDED_MODEL,
@@ -28,6 +30,9 @@ VARIANTS = (
     "LapSim.Vertical.Examples.HarmonicRoad",
     "LapSim.Engine.Examples.ThrottleStep",
 )
+# Every model is built for each of these FMI versions, with Model Exchange and Co-Simulation.
+FMI_VERSIONS = ("3.0", "2.0")
+_FMI_SUBDIRECTORY = {"3.0": "", "2.0": "fmi2"}
 # Archive member holding the SHA-256 of the Modelica sources an FMU was built from.
 HASH_MEMBER = "extra/org.lapsim.build/sources.sha256"
 
@@ -54,9 +59,12 @@ def fmu_identifier(model_name: str) -> str:
     return model_name.replace("LapSim.Vehicles.", "LapSim_").replace(".", "_")
 
 
-def default_fmu_path(model_name: str = DEFAULT_MODEL) -> Path:
-    """Where ``lapsim build-fmu`` puts the FMU of ``model_name``."""
-    return FMU_DIR / f"{fmu_identifier(model_name)}.fmu"
+def default_fmu_path(model_name: str = DEFAULT_MODEL, fmi_version: str = "3.0") -> Path:
+    """Where ``lapsim build-fmu`` puts the FMU of ``model_name``: fmu/ for FMI 3.0,
+    fmu/fmi2/ for FMI 2.0."""
+    if fmi_version not in _FMI_SUBDIRECTORY:
+        raise BuildError(f"unknown FMI version {fmi_version!r}: use {' or '.join(FMI_VERSIONS)}")
+    return FMU_DIR / _FMI_SUBDIRECTORY[fmi_version] / f"{fmu_identifier(model_name)}.fmu"
 
 
 def fmu_source_hash(fmu_path: str | os.PathLike) -> str | None:

@@ -586,10 +586,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lapsim", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
 
-    build = commands.add_parser("build-fmu", help="compile the Modelica library to fmu/LapSim_PointMassCar.fmu")
+    build = commands.add_parser("build-fmu", help="compile the Modelica library to FMUs (FMI 3.0 in fmu/, FMI 2.0 in fmu/fmi2/)")
     build.add_argument("--model", default="LapSim.Vehicles.PointMassCar", help="Modelica class to compile")
-    build.add_argument("--out", default=None, help="FMU path (default fmu/<identifier>.fmu)")
-    build.add_argument("--all", action="store_true", help="build every vehicle variant (PointMassCar, ExtendedCar)")
+    build.add_argument("--out", default=None, help="one FMI 3.0 FMU at this path (default: both versions under fmu/)")
+    build.add_argument("--all", action="store_true", help="build every model of the build table (lapsim.build.VARIANTS)")
     build.add_argument("--backend", default="auto", choices=["auto", "omc", "casadi"],
                        help="auto uses omc when it is on PATH, else pymoca + casadi")
     build.set_defaults(run=_cmd_build_fmu)

@@ -6,8 +6,8 @@ time with CVODE (fmpy's SUNDIALS binding), read the outputs. An input change is 
 as an event (event mode, discrete update, solver reset), so the states stay continuous
 across control steps and the integrator never steps over a gear change.
 
-FMI 3.0 Model Exchange (the casadi build) and FMI 2.0 Model Exchange (an OpenModelica
-build) are both accepted.
+FMI 3.0 and FMI 2.0 Model Exchange are both accepted (fmu/ holds FMI 3.0, fmu/fmi2/ FMI
+2.0; an OpenModelica build is FMI 2.0 too).
 """
 
 from __future__ import annotations
@@ -134,7 +134,8 @@ class Session:
         kwargs = dict(guid=md.guid, unzipDirectory=car._unzipped,
                       modelIdentifier=md.modelExchange.modelIdentifier, instanceName="lapsim")
         self.fmu = FMU3Model(**kwargs) if car.fmi3 else FMU2Model(**kwargs)
-        self.fmu.instantiate()
+        self._messages: list[str] = []
+        self._instantiate()
         self.time = 0.0
         refs = car.references
         self.input_names = list(INPUTS) + [n for n in car.input_names if n not in INPUTS]
@@ -152,7 +153,12 @@ class Session:
         self.fmu.setReal([refs[k] for k in values], list(values.values())) if not car.fmi3 else \
             self.fmu.setFloat64([refs[k] for k in values], list(values.values()))
         self._set_inputs(self.inputs)
-        self.fmu.exitInitializationMode()
+        try:
+            self.fmu.exitInitializationMode()
+        except Exception:  # fmpy raises a plain Exception on an error status
+            self.fmu.freeInstance()
+            detail = self._messages[-1] if self._messages else "no message from the FMU"
+            raise FmuError(f"{car.path}: the FMU refused the parameters: {detail}") from None
         self._update_discrete_states()
         self.fmu.enterContinuousTimeMode()
         nx = md.numberOfContinuousStates
@@ -166,6 +172,26 @@ class Session:
             set_time=self.fmu.setTime, startTime=0.0, maxStep=max_step,
             relativeTolerance=rtol, input=_NoInput(),
         )
+
+    def _instantiate(self) -> None:
+        """Instantiate with a logger that keeps the FMU's messages, so that an error can say
+        which Modelica assert failed. The ctypes callbacks live as long as the session."""
+
+        def keep(message: bytes) -> None:
+            self._messages.append(message.decode("utf-8", "replace"))
+
+        if self.car.fmi3:
+            self.fmu.instantiate(logMessage=lambda env, status, category, message: keep(message))
+            return
+        from fmpy.fmi2 import defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+        self._callbacks = fmi2CallbackFunctions()
+        # FMI 2 messages are printf formats; lapsim's FMUs double a literal '%'
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(
+            lambda env, name, status, category, message: keep(message.replace(b"%%", b"%")))
+        self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
+        self._callbacks.freeMemory = defaultCallbacks.freeMemory
+        self.fmu.instantiate(callbacks=self._callbacks)
 
     def _set_inputs(self, values) -> None:
         setter = self.fmu.setFloat64 if self.car.fmi3 else self.fmu.setReal
