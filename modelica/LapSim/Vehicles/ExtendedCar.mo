@@ -18,7 +18,7 @@ model ExtendedCar "Point-mass car with the diagnosis effects; every effect is of
   output LapSim.Types.Force grade_force "Grade resistance";
 
   LapSim.Components.Engine engine(n_table = 16, speed_table = engine_speed_table,
-    torque_table = engine_torque_table, speed_limit = rev_limit, braking_torque = engine_braking_torque,
+    torque_table = engine_torque_table, speed_limit = rev_limit, braking_torque = engine_braking_torque, limiter_band = rev_limiter_band,
     torque_factor = torque_scale);
   LapSim.Components.AerodynamicLoad aero(rho = air_density, cd = drag_coefficient, area = frontal_area,
     cl_area = lift_coefficient_area, wind = wind_speed, wind_from = wind_direction);

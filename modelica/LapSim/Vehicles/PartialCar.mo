@@ -20,6 +20,7 @@ partial model PartialCar "Powertrain, chassis and brake with the lapsim FMU inte
     228, 222, 212, 198, 180, 150, 110} "Full-load engine torque at the table speeds";
   parameter LapSim.Types.AngularVelocity rev_limit = 785.3982 "Rev limit (7500 rpm)";
   parameter LapSim.Types.Torque engine_braking_torque = 0 "Engine drag torque at rev_limit with the throttle closed";
+  parameter LapSim.Types.AngularVelocity rev_limiter_band = 5 "Speed band below rev_limit over which the limiter ramps the torque to zero";
   parameter LapSim.Types.Acceleration gravity = 9.81 "Gravitational acceleration";
 
   input LapSim.Types.Ratio throttle "Throttle position 0..1";

@@ -2,7 +2,7 @@ within LapSim.Vehicles;
 model PointMassCar "Point-mass car of the paper: engine table, gearbox, final drive, driveline loss, wheel, chassis, drag, rolling resistance, brake"
   extends LapSim.Vehicles.PartialCar;
   LapSim.Components.Engine engine(n_table = 16, speed_table = engine_speed_table,
-    torque_table = engine_torque_table, speed_limit = rev_limit, braking_torque = engine_braking_torque);
+    torque_table = engine_torque_table, speed_limit = rev_limit, braking_torque = engine_braking_torque, limiter_band = rev_limiter_band);
   LapSim.Components.AerodynamicDrag drag(rho = air_density, cd = drag_coefficient, area = frontal_area);
   LapSim.Components.RollingResistance rolling(m = mass, g = gravity, u0 = rolling_resistance_u0, u1 = rolling_resistance_u1);
 equation
