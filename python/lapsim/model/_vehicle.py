@@ -11,6 +11,7 @@ import json
 import math
 import os
 import tomllib
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -145,7 +146,10 @@ class Vehicle:
             self, "effects", {k: {p: _as_float(x) for p, x in v.items()} for k, v in self.effects.items()}
         )
         values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        _check_values(values, _Where(f"vehicle {self.name!r}", file_layout=False))
+        where = _Where(f"vehicle {self.name!r}", file_layout=False)
+        _clamp_shift_speed(values, where)
+        object.__setattr__(self, "shift_speed", values["shift_speed"])
+        _check_values(values, where)
 
     def with_params(self, **changes) -> "Vehicle":
         """Copy with fields changed; ``"effect.param"`` keys (use ``**{...}``) set effect parameters."""
@@ -211,6 +215,16 @@ class _Where:
 
     def fail(self, name: str, problem: str) -> VehicleError:
         return VehicleError(f"{self.source}: {self.key(name)} {problem}")
+
+
+def _clamp_shift_speed(v: dict, where: _Where) -> None:
+    """A shift speed past the rev limit can never be reached: clamp it there, with a warning."""
+    rev, shift = v.get("rev_limit"), v.get("shift_speed")
+    if isinstance(rev, float) and isinstance(shift, float) and math.isfinite(shift) and shift > rev:
+        warnings.warn(f"{where.source}: {where.key('shift_speed')} {where.shown('shift_speed', shift)} is above "
+                      f"{where.key('rev_limit')} {where.shown('rev_limit', rev)}; clamped to the rev limit",
+                      UserWarning, stacklevel=4)
+        v["shift_speed"] = rev
 
 
 def _check_values(v: dict, where: _Where) -> None:
@@ -360,6 +374,7 @@ def vehicle_from_dict(data: dict, source: str = "<dict>") -> Vehicle:
     values["gravity"] = 9.81
 
     # Same checks as Vehicle.__post_init__, but with the file's key names and units in the message.
+    _clamp_shift_speed(values, where)
     _check_values(values, where)
     return Vehicle(**values)
 
