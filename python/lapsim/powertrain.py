@@ -30,7 +30,7 @@ import numpy as np
 
 from lapsim.errors import FmuError
 
-__all__ = ["LIMITER_BAND_PARAMETER", "limiter_band", "upshift_speed", "gear_torques", "gear_forces",
+__all__ = ["GearRule", "LIMITER_BAND_PARAMETER", "limiter_band", "upshift_speed", "gear_torques", "gear_forces",
            "allowed_gears", "full_load_envelope", "full_load_force", "best_gear", "select_gear",
            "wheel_force", "engine_speed_in_gear"]
 
@@ -75,23 +75,25 @@ def upshift_speed(shift_speed, rev_limit, band: float):
     Shifting on entering the limiter band means the limiter never holds a lower gear (a
     ``shift_speed`` at the rev limit would otherwise never be reached).
     """
-    return np.minimum(shift_speed, np.asarray(rev_limit) - band)
+    return np.minimum(np.asarray(shift_speed, dtype=float), np.asarray(rev_limit, dtype=float) - band)
 
 
 def gear_torques(gearbox_speed, gears, speed_table, torque_table, rev_limit, shift_speed, band):
     """Full-load torque at the gearbox output [N m] per gear, and which gears are allowed.
 
-    ``gearbox_speed`` [rad/s] is ``v i_f / R`` (any shape S); returns two arrays of shape
+    ``gearbox_speed`` [rad/s] is ``v i_f / R`` (any shape S; ``rev_limit`` and ``shift_speed``
+    broadcast against it); returns two arrays of shape
     S + (n_gears,): ``T(w_e) L(w_e) i_g`` and the allowed mask.  Efficiency, torque scale and
     ``i_f / R`` are left out so that callers can rescale one table per powertrain.
     """
     u = np.asarray(gearbox_speed, dtype=float)[..., None]
     gears = np.asarray(gears, dtype=float)
+    rev = np.asarray(rev_limit, dtype=float)[..., None]
     w = u * gears
-    limiter = np.clip((rev_limit - w) / band, 0.0, 1.0)
+    limiter = np.clip((rev - w) / band, 0.0, 1.0)
     torque = np.interp(w, speed_table, torque_table) * limiter * gears
-    cap = np.full(gears.size, float(upshift_speed(shift_speed, rev_limit, band)))
-    cap[-1] = rev_limit
+    top = np.arange(gears.size) == gears.size - 1
+    cap = np.where(top, rev, upshift_speed(shift_speed, rev_limit, band)[..., None])
     allowed = w <= cap * (1.0 + 1e-12)
     return torque, allowed
 
@@ -161,11 +163,66 @@ def select_gear(vehicle, speed: float, gear: int, may_downshift: bool = True, ba
     """
     band = limiter_band() if band is None else band
     n = len(vehicle.gear_ratios)
-    target = best_gear(vehicle, speed, band)
-    if gear < n:
-        w = float(speed) * vehicle.overall_ratios[gear - 1] / vehicle.wheel_radius
-        if target > gear or w >= float(upshift_speed(vehicle.shift_speed, vehicle.rev_limit, band)):
-            return gear + 1
+    w = float(speed) * vehicle.overall_ratios[min(gear, n) - 1] / vehicle.wheel_radius
+    past = w >= float(upshift_speed(vehicle.shift_speed, vehicle.rev_limit, band))
+    return _next_gear(gear, n, best_gear(vehicle, speed, band), past, may_downshift)
+
+
+def _next_gear(gear: int, n: int, target: int, past_upshift: bool, may_downshift: bool) -> int:
+    """The shift decision of :func:`select_gear`, given the best gear and the upshift test."""
+    if gear < n and (target > gear or past_upshift):
+        return gear + 1
     if target < gear and may_downshift:
         return target
     return gear
+
+
+class GearRule:
+    """This module's rule tabulated for a controller that asks it at every step.
+
+    The full-load force per gear comes from :func:`gear_forces` on a road-speed grid of
+    ``step`` [m/s] (linear in between: exact on the torque table's straight pieces, within a
+    cell of its corners and the limiter's), evaluated in plain floats; the speeds at which
+    each gear stops being allowed are exact.
+    """
+
+    def __init__(self, vehicle, band: float | None = None, step: float = 0.01):
+        band = limiter_band() if band is None else band
+        self.band = band
+        ratios = np.asarray(vehicle.overall_ratios) / vehicle.wheel_radius   # engine rad/s per m/s
+        self.n = ratios.size
+        top_speed = vehicle.rev_limit / ratios[-1]
+        nodes = int(np.ceil(top_speed / step)) + 2
+        force, _ = gear_forces(vehicle, np.arange(nodes + 1) * step, band)
+        self._step = step
+        self._last = nodes - 1
+        self._force = force.T.tolist()                                       # [gear][node]
+        up = float(upshift_speed(vehicle.shift_speed, vehicle.rev_limit, band))
+        self.upshift_road_speed = (up / ratios).tolist()                    # m/s, per gear (below top)
+        caps = up / ratios
+        caps[-1] = vehicle.rev_limit / ratios[-1]
+        self._cap = (caps * (1.0 + 1e-12)).tolist()
+
+    def force(self, speed: float, gear: int) -> float:
+        """Full-load wheel force [N] in ``gear`` (1..n) at ``speed`` [m/s]."""
+        x = speed / self._step
+        if x >= self._last:
+            return 0.0 if x > self._last + 1 else self._force[gear - 1][self._last]
+        j = int(x) if x > 0.0 else 0
+        f = self._force[gear - 1]
+        return f[j] + (x - j) * (f[j + 1] - f[j])
+
+    def best(self, speed: float) -> int:
+        """:func:`best_gear` from the table."""
+        best, gear = -1.0, self.n
+        for g in range(1, self.n + 1):
+            if speed <= self._cap[g - 1]:
+                f = self.force(speed, g)
+                if f > best:
+                    best, gear = f, g
+        return gear
+
+    def select(self, speed: float, gear: int, may_downshift: bool = True) -> int:
+        """:func:`select_gear` from the table."""
+        past = gear < self.n and speed >= self.upshift_road_speed[gear - 1]
+        return _next_gear(gear, self.n, self.best(speed), past, may_downshift)

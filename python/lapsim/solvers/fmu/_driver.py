@@ -2,9 +2,11 @@
 
 The driver is the seed paper's: wide-open throttle until it must brake, braking that
 follows the friction-circle braking curve to reach each apex at its limit speed, and
-upshifts at the vehicle's shift speed (the gear rule is the quasi-steady solver's, so the
-two solvers drive the same lap). Discrete decisions (gear, throttle, brake) live here,
-outside the FMU.
+upshifts at the vehicle's shift speed or on entering the rev limiter's band (the gear rule
+and the full-load force are ``lapsim.powertrain``'s, the quasi-steady solver's, so the two
+solvers drive the same lap). Discrete decisions (gear, throttle, brake) live here, outside
+the FMU. A lap that stops making progress, or falls far behind the quasi-steady lap, is
+stopped with an error that says where and why (:class:`StuckLapError`).
 """
 
 from __future__ import annotations
@@ -15,43 +17,16 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
+from lapsim import powertrain
 from lapsim.build import EXTENDED_MODEL, default_fmu_path
 from lapsim.errors import LapsimError
+from lapsim.powertrain import best_gear, select_gear  # noqa: F401  (the driver's gear rule)
 from lapsim.solvers.fmu._runtime import CarFmu, fmu_parameters
 
 if TYPE_CHECKING:
     from lapsim.solvers.qss import LapResult
 
 CONTROL_STEP = 0.01  # s; the control loop runs at 100 Hz
-
-
-def engine_speed_in_gear(vehicle, speed: float) -> np.ndarray:
-    """Engine speed in every gear at road speed ``speed``, rad/s."""
-    return speed * np.asarray(vehicle.overall_ratios) / vehicle.wheel_radius
-
-
-def best_gear(vehicle, speed: float) -> int:
-    """The gear with the most wheel force among those allowed at ``speed``, as the
-    quasi-steady solver chooses: gears below top up to the shift speed, top gear up to the
-    rev limit."""
-    n = len(vehicle.gear_ratios)
-    engine = engine_speed_in_gear(vehicle, speed)
-    limits = np.full(n, min(vehicle.shift_speed, vehicle.rev_limit))
-    limits[-1] = vehicle.rev_limit
-    force = np.where(engine <= limits, vehicle.engine_torque(engine) * np.asarray(vehicle.gear_ratios), 0.0)
-    return int(np.argmax(force)) + 1 if force.max() > 0 else n
-
-
-def select_gear(vehicle, speed: float, gear: int, may_downshift: bool = True) -> int:
-    """Upshift one gear at a time towards the best gear; downshift straight to it, but only
-    when the driver is not at full throttle (braking, or holding a corner speed), as the
-    quasi-steady solver does, so a coast after an upshift never triggers a downshift."""
-    target = best_gear(vehicle, speed)
-    if target > gear:
-        return gear + 1
-    if target < gear and may_downshift:
-        return target
-    return gear
 
 
 @dataclass
@@ -88,11 +63,12 @@ def accelerate(car: CarFmu, vehicle, duration: float = 90.0, v0: float = 0.0) ->
     """Standing start at wide-open throttle, shifting at the vehicle's shift speed."""
     rows = []
     gear = 1
+    rule = powertrain.GearRule(vehicle, powertrain.limiter_band(car.path))
     with car.session(fmu_parameters(vehicle), v0=v0) as session:
         steps = int(round(duration / CONTROL_STEP))
         for k in range(steps + 1):
             outputs = session.outputs()
-            gear = select_gear(vehicle, outputs["v"], gear, may_downshift=False)
+            gear = rule.select(outputs["v"], gear, may_downshift=False)
             session.set_inputs(1.0, 0.0, gear)
             _record(rows, session.time, outputs, gear, 1.0, 0.0)
             if k < steps:
@@ -176,15 +152,6 @@ class _Plan:
         return float(np.interp(position, self.s, values))
 
 
-def wot_traction(vehicle, speed: float, gear: int) -> float:
-    """Thrust at full throttle in ``gear`` (paper Eq. 3), with the FMU's engine model."""
-    ratio = vehicle.gear_ratios[gear - 1] * vehicle.final_drive_ratio
-    engine = speed * ratio / vehicle.wheel_radius
-    limiter = np.clip((vehicle.rev_limit - engine) / 5.0, 0.0, 1.0)  # the Engine model's band
-    torque = float(vehicle.engine_torque(engine)) * _effect(vehicle, "power_loss", "torque_scale", 1.0)
-    return torque * limiter * ratio * vehicle.driveline_efficiency / vehicle.wheel_radius
-
-
 def rotating_mass(vehicle, gear: int) -> float:
     """Translational equivalent of the rotating inertias in ``gear`` (textbook Eq. 4.17)."""
     if "rotating_inertia" not in vehicle.effects or gear < 1:
@@ -219,12 +186,35 @@ def _traction_limit(vehicle, accel: float, grade: float, speed: float) -> float:
     return vehicle.friction_coefficient * max(load, 0.0)
 
 
+class StuckLapError(LapsimError):
+    """The driver stopped a lap that made no progress or fell far behind the quasi-steady lap."""
+
+
+#: A lap this far behind the quasi-steady lap at the same point (factor on its time, plus a
+#: margin for the first seconds) is stuck: the two solvers agree to well under 1 % on a car
+#: that can lap at all.
+STUCK_TIME_FACTOR = 1.25
+STUCK_TIME_MARGIN = 5.0  # s
+
+
+def _stuck(why: str, s: float, time: float, v: float, gear: int, engine_speed: float, vehicle) -> StuckLapError:
+    rpm = 60.0 / (2.0 * np.pi)
+    return StuckLapError(
+        f"the driver did not finish the lap: stuck at s = {s:.0f} m, t = {time:.1f} s, {v * 3.6:.0f} km/h in gear "
+        f"{gear} at {engine_speed * rpm:.0f} rpm (shift {vehicle.shift_speed * rpm:.0f} rpm, rev limit "
+        f"{vehicle.rev_limit * rpm:.0f} rpm): {why}")
+
+
 def drive_lap(track, vehicle, fmu: CarFmu | None = None, *, v0: float | None = None,
-              max_time_factor: float = 3.0) -> "LapResult":
+              max_time_factor: float = STUCK_TIME_FACTOR) -> "LapResult":
     """One flying lap of ``track`` by the driver in closed loop with the car FMU.
 
     The start speed is the quasi-steady lap's speed at s = 0, so a closed lap starts as it
     ends. The ExtendedCar FMU is used when the vehicle has effects, else the base car.
+
+    Raises :class:`StuckLapError` (saying where and why) when the car stops, or when the lap
+    falls behind ``max_time_factor`` times the quasi-steady lap's time to the same point
+    (plus ``STUCK_TIME_MARGIN``): such a lap is a failure, never a result.
     """
     from lapsim.solvers.qss import LapResult, solve_qss
 
@@ -232,14 +222,19 @@ def drive_lap(track, vehicle, fmu: CarFmu | None = None, *, v0: float | None = N
     extended = bool(vehicle.effects)
     if fmu is None:
         fmu = CarFmu(default_fmu_path(EXTENDED_MODEL) if extended else None)
+    rule = powertrain.GearRule(vehicle, powertrain.limiter_band(fmu.path))
     parameters = extended_parameters(vehicle) if extended else fmu_parameters(vehicle)
+    reference = solve_qss(track, vehicle).table
     if v0 is None:
-        v0 = float(solve_qss(track, vehicle).table["v"].iloc[0]) if track.closed else 0.0
+        v0 = float(reference["v"].iloc[0]) if track.closed else 0.0
+    # the quasi-steady time to each point (from a standing start on an open track)
+    reference = reference if track.closed or v0 > 0 else solve_qss(track, vehicle, v_start=0.0).table
+    ref_s, ref_t = reference["s"].to_numpy(), reference["t"].to_numpy()
     shift_time = _effect(vehicle, "shift_time", "shift_time_s", 0.0)
-    horizon = max_time_factor * track.length / max(np.sqrt(vehicle.friction_coefficient * vehicle.gravity * 30.0), 1.0)
+    mass = vehicle.mass
     rows = []
-    gear = best_gear(vehicle, v0)
-    shifting_until, accel = -1.0, 0.0
+    gear = rule.best(v0)
+    shifting_until, accel, check_at = -1.0, 0.0, 1.0
     with fmu.session(parameters, v0=v0) as session:
         k = 0
         while True:
@@ -247,8 +242,15 @@ def drive_lap(track, vehicle, fmu: CarFmu | None = None, *, v0: float | None = N
             v, s, time = out["v"], out["s"], session.time
             if s >= plan.length:
                 break
-            if time > horizon or (v < 0.1 and time > 1.0):
-                raise LapsimError(f"the driver did not finish the lap: stopped at s = {s:.0f} m, t = {time:.0f} s")
+            if time >= check_at:             # once a simulated second is enough to see it
+                check_at = time + 1.0
+                if v < 0.1:
+                    raise _stuck("the car has stopped", s, time, v, gear, out["engine_speed"], vehicle)
+                allowed = max_time_factor * float(np.interp(s, ref_s, ref_t)) + STUCK_TIME_MARGIN
+                if time > allowed:
+                    raise _stuck(f"the lap is far slower than the quasi-steady lap allows (which is here at "
+                                 f"{np.interp(s, ref_s, ref_t):.1f} s)", s, time, v, gear, out["engine_speed"],
+                                 vehicle)
             curvature = plan.at(s, plan.curvature)
             grade = plan.at(s, plan.grade) if plan.grade is not None else 0.0
             extra = {}
@@ -261,10 +263,11 @@ def drive_lap(track, vehicle, fmu: CarFmu | None = None, *, v0: float | None = N
             v_target = plan.at(s + v * CONTROL_STEP, plan.braking)
             accel_wanted = (v_target - v) / CONTROL_STEP
             resistances = out["drag_force"] + out["rolling_force"] + out.get("grade_force", 0.0) + out.get("cornering_force", 0.0)
-            wanted = vehicle.mass * accel_wanted + resistances  # from the tyres, for the chassis
+            wanted = mass * accel_wanted + resistances  # from the tyres, for the chassis
 
-            following = wanted < wot_traction(vehicle, v, gear)
-            new_gear = select_gear(vehicle, v, gear, may_downshift=following)
+            full = rule.force(v, gear)
+            following = wanted < full
+            new_gear = rule.select(v, gear, may_downshift=following)
             if new_gear > gear and shift_time > 0.0:
                 shifting_until = time + shift_time
             gear = new_gear
@@ -280,7 +283,7 @@ def drive_lap(track, vehicle, fmu: CarFmu | None = None, *, v0: float | None = N
             rotating = rotating_mass(vehicle, gear) * accel_wanted
             if wanted >= 0.0:
                 push = min(wanted, available, _traction_limit(vehicle, accel, grade, v)) + max(rotating, 0.0)
-                full = wot_traction(vehicle, v, gear)
+                full = rule.force(v, gear)
                 throttle = float(np.clip(push / full, 0.0, 1.0)) if full > 0 else 1.0
                 brake = 0.0
             else:

@@ -90,6 +90,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from lapsim import powertrain
 from lapsim.errors import LapsimError, TrackError, VehicleError
 from lapsim.model import EFFECT_LIMITS, EFFECT_PARAMETERS  # one table of effects and their bounds
 
@@ -321,7 +322,7 @@ def _heading_of(tr) -> np.ndarray:
 # --------------------------------------------------------------------------- force table
 
 
-def _force_table(vehicle, rev: float) -> dict:
+def _force_table(vehicle, rev: float, band: float) -> dict:
     """Full-load wheel-force envelope G(xi) [N m, per unit of i_f/R], xi = (v i_f/R)^2, best gear.
 
     ``F_engine(v) = (i_f / R) * G((v i_f / R)^2)`` before eta and torque_scale.  Nodes are
@@ -336,13 +337,9 @@ def _force_table(vehicle, rev: float) -> dict:
     m = _TABLE_NODES
     dxi = xi_top / (m - 3)                        # node m-3 is the rev limit in top gear, q_cap
     u = np.sqrt(np.arange(m) * dxi)               # gearbox output speed, rad/s
-    we = u[None, :] * gears[:, None]              # (gears, nodes) engine speed
-    force = np.interp(we, w_tab, t_tab) * gears[:, None]
-    # The gears below top are held only up to the shift speed, as the driver lapping the FMU
-    # does; top gear runs to the rev limit.
-    caps = np.full(gears.size, min(float(vehicle.shift_speed), rev))
-    caps[-1] = rev
-    force[we > caps[:, None] * (1.0 + 1e-12)] = 0.0
+    # the powertrain's rule: limiter ramp, gears below top up to the upshift speed
+    torque, allowed = powertrain.gear_torques(u, gears, w_tab, t_tab, rev, float(vehicle.shift_speed), band)
+    force = np.where(allowed, torque, 0.0).T      # (gears, nodes)
     best = np.argmax(force, axis=0)
     g = force[best, np.arange(m)]
     best[g <= 0] = len(gears) - 1                 # over the rev limit everywhere: top gear
@@ -356,15 +353,15 @@ def _force_table(vehicle, rev: float) -> dict:
 _TABLE_CACHE: dict = {}
 
 
-def _force_table_cached(vehicle, rev: float) -> dict:
+def _force_table_cached(vehicle, rev: float, band: float) -> dict:
     """_force_table, memoised on the powertrain (tables are immutable once built)."""
     key = (tuple(vehicle.gear_ratios), tuple(vehicle.engine_speed_table),
-           tuple(vehicle.engine_torque_table), float(rev), float(vehicle.shift_speed))
+           tuple(vehicle.engine_torque_table), float(rev), float(vehicle.shift_speed), band)
     tab = _TABLE_CACHE.get(key)
     if tab is None:
         if len(_TABLE_CACHE) >= 64:
             _TABLE_CACHE.clear()
-        tab = _force_table(vehicle, rev)
+        tab = _force_table(vehicle, rev, band)
         for k in ("G", "S", "gear"):
             tab[k].setflags(write=False)
         tab["lists"] = (tab["G"].tolist(), tab["S"].tolist(), tab["gear"].tolist())
@@ -518,8 +515,9 @@ class _Setup:
         gears = np.asarray(vehicle.gear_ratios, dtype=float)
         self.gears = gears
         self.gr2 = gears * gears
+        self.band = powertrain.limiter_band()
         if not self.per_gear:
-            tabs = [_force_table_cached(vehicle, float(r)) for r in revs]
+            tabs = [_force_table_cached(vehicle, float(r), self.band) for r in revs]
             mnodes = _TABLE_NODES
             self.G = np.concatenate([t["G"] for t in tabs])
             self.S = np.concatenate([t["S"] for t in tabs])
@@ -532,14 +530,9 @@ class _Setup:
             if revs.size == 1:
                 self.Gl, self.Sl, self.gear_l = tabs[0]["lists"]
         else:
-            # Per-gear tables on one grid (no rev cut), cut applied exactly per sample.
-            rev_max = float(revs.max())
-            base = _force_table_uncut(vehicle, rev_max)
-            self.H, self.HS, self.hdxi = base
-            self.xscale = ifr * ifr / self.hdxi
-            self.rev2 = rev_all ** 2
-            self.shift2 = np.minimum(float(vehicle.shift_speed), rev_all) ** 2  # gears below top
-            self.ifr2 = ifr * ifr
+            # The powertrain's rule evaluated per gear and sample (no table).
+            self.rev_all = rev_all
+            self.ifr = ifr
         self.rev = val("rev_limit")
         # Top-speed bound: the rev limit in top gear (and lift-off, if the car has lift).
         q_cap = (self.rev / (gears[-1] * ifr)) ** 2
@@ -666,20 +659,6 @@ class _Setup:
         y = np.where(dd > 0, y, 0.0)
         k = np.sqrt(y) / (np.asarray(self.m) * qc)
         return 0.99 * float(np.min(k))
-
-
-def _force_table_uncut(vehicle, rev_max):
-    """Per-gear force tables H[g] on a xi grid (no rev cut), for batches with many rev limits."""
-    gears = np.asarray(vehicle.gear_ratios, dtype=float)
-    xi_top = (rev_max / gears[-1]) ** 2
-    m = _TABLE_NODES
-    dxi = xi_top * 1.0001 / (m - 3)
-    u = np.sqrt(np.arange(m) * dxi)
-    we = u[None, :] * gears[:, None]
-    h = np.interp(we, vehicle.engine_speed_table, vehicle.engine_torque_table) * gears[:, None]
-    hs = np.zeros_like(h)
-    hs[:, :-1] = np.diff(h, axis=1)
-    return h, hs, dxi
 
 
 # --------------------------------------------------------------------------- scalar kernel
@@ -1046,7 +1025,7 @@ def _run_vector(su: _Setup, v_start=None, v_end=None, out: np.ndarray | None = N
     down, cdrag, grade_on, wind_on = su.down, su.cdrag, su.grade_on, su.wind_on
     fast, plain = su.fast, su.plain
     r0, r1, fmax2 = su.r0, su.r1, su.fmax2
-    k2, fbmax, fscale, xscale = su.k2, su.fbmax, su.force_scale, su.xscale
+    k2, fbmax, fscale, xscale = su.k2, su.fbmax, su.force_scale, getattr(su, "xscale", None)
     q_cap = np.broadcast_to(np.asarray(su.q_cap, dtype=float), (C,))
 
     # ---- corner limits: q_cap on the straights, computed in blocks of points in the corners
@@ -1158,10 +1137,9 @@ def _run_vector(su: _Setup, v_start=None, v_end=None, out: np.ndarray | None = N
         G, S, GEAR, off = su.G, su.S, su.gear_tab, su.offset
         no_off = isinstance(off, int) and off == 0
     else:
-        H, HS = su.H, su.HS
-        rev2, ifr2 = su.rev2, su.ifr2
-        rev2_tol = rev2 * (1.0 + 1e-12)
-        shift2_tol = su.shift2 * (1.0 + 1e-12)
+        veh = su.vehicle
+        pt_args = (veh.gear_ratios, veh.engine_speed_table, veh.engine_torque_table, su.rev_all,
+                   float(veh.shift_speed), su.band)
     gr2 = su.gr2
     ngear = gr2.size
     if rot:
@@ -1179,10 +1157,10 @@ def _run_vector(su: _Setup, v_start=None, v_end=None, out: np.ndarray | None = N
 
     def engine(q, need_gear):
         """(ft, gear index) at q: table force times force_scale."""
-        x = multiply(q, xscale, out=t3)
-        jx = jbuf
-        np.copyto(jx, x, casting="unsafe")        # truncation = floor for x >= 0
         if not per_gear:
+            x = multiply(q, xscale, out=t3)
+            jx = jbuf
+            np.copyto(jx, x, casting="unsafe")        # truncation = floor for x >= 0
             jo = jx if no_off else jx + off
             ft = G.take(jo)
             np.subtract(x, jx, out=t3)
@@ -1190,15 +1168,11 @@ def _run_vector(su: _Setup, v_start=None, v_end=None, out: np.ndarray | None = N
             ft = multiply(fscale, ft, out=ft)
             gi = GEAR.take(jo) if need_gear else None
             return ft, gi
-        frac = x - jx
-        best = np.zeros(C)
-        gi = np.full(C, ngear - 1, dtype=np.intp)
-        for gidx in range(ngear):
-            h = H[gidx].take(jx) + frac * HS[gidx].take(jx)
-            h = np.where(q * (ifr2 * gr2[gidx]) <= (rev2_tol if gidx == ngear - 1 else shift2_tol), h, 0.0)
-            better = h > best
-            best = np.where(better, h, best)
-            gi = np.where(better, gidx, gi)
+        torque, allowed = powertrain.gear_torques(sqrt(q) * su.ifr, *pt_args)
+        torque = np.where(allowed, torque, -1.0)
+        gi = np.argmax(torque, axis=1)
+        best = np.maximum(torque[np.arange(C), gi], 0.0)
+        gi[torque.max(axis=1) < 0] = ngear - 1
         return fscale * best, gi
 
     q_cap_f = su.q_cap
@@ -1434,13 +1408,15 @@ def _table(su: _Setup, q: np.ndarray, engaged: list | None = None) -> pd.DataFra
     brake_force = np.where(braking, brake, 0.0)
     if not su.closed:
         throttle[-1], brake_force[-1] = throttle[-2], brake_force[-2]
-    # best gear exactly (the table's node gear may sit one cell off a rev cut)
+    # the gear engaged: the powertrain's rule evaluated exactly at v (the table's node gear
+    # may sit one cell off a shift point)
     ifr = float(su.i_f) / float(su.radius)
-    we = v[:, None] * su.gears[None, :] * ifr
-    f_gear = np.interp(we, su.vehicle.engine_speed_table, su.vehicle.engine_torque_table) * su.gears
-    f_gear[we > float(su.rev) * (1.0 + 1e-12)] = -1.0
-    gi = np.argmax(f_gear, axis=1)
-    gi[f_gear.max(axis=1) < 0] = su.gears.size - 1
+    veh = su.vehicle
+    torque, allowed = powertrain.gear_torques(v * ifr, su.gears, veh.engine_speed_table, veh.engine_torque_table,
+                                              float(su.rev), float(veh.shift_speed), su.band)
+    torque = np.where(allowed, torque, -1.0)
+    gi = np.argmax(torque, axis=1)
+    gi[torque.max(axis=1) < 0] = su.gears.size - 1
     if engaged is not None:          # shift_time: the gear the kernel had engaged (no hunting)
         eng = np.asarray(engaged, dtype=np.intp)
         if not su.closed:
