@@ -11,6 +11,7 @@ stopped with an error that says where and why (:class:`StuckLapError`).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -143,13 +144,24 @@ class _Plan:
         self.grade = self._extend(np.arctan(scale * track.grade())) if self.grade_on else None
         self.heading = self._extend(np.unwrap(track.heading())) if "wind" in vehicle.effects else None
 
+        # The track's grid is uniform: look-ups by index (np.interp per call costs more than the
+        # rest of a control step).
+        self.ds = float(track.ds)
+        self.uniform = bool(np.allclose(np.diff(self.s), self.ds, rtol=1e-9, atol=1e-9))
+        self.last = self.s.size - 2
+
     def _extend(self, values):
         values = np.asarray(values, dtype=float)
-        return np.append(values, values[0]) if self.track.closed else values
+        return (np.append(values, values[0]) if self.track.closed else values).tolist()
 
     def at(self, s: float, values) -> float:
-        position = s % self.length if self.track.closed else min(s, self.length)
-        return float(np.interp(position, self.s, values))
+        """``values`` (a list on the plan's grid) linearly interpolated at distance ``s``."""
+        position = s % self.length if self.track.closed else min(max(s, 0.0), self.length)
+        if not self.uniform:
+            return float(np.interp(position, self.s, values))
+        x = position / self.ds
+        j = min(int(x), self.last)
+        return values[j] + (x - j) * (values[j + 1] - values[j])
 
 
 def rotating_mass(vehicle, gear: int) -> float:
@@ -164,21 +176,21 @@ def rotating_mass(vehicle, gear: int) -> float:
 
 def _tyre_force_available(vehicle, speed: float, curvature: float, grade: float) -> float:
     """Longitudinal tyre force left on the friction circle (paper Eqs. 4-7, with downforce)."""
-    downforce = 0.5 * vehicle.air_density * _effect(vehicle, "downforce", "cl_a_m2", 0.0) * speed ** 2
-    grip = vehicle.friction_coefficient * (vehicle.mass * vehicle.gravity * np.cos(grade) + downforce)
-    lateral = vehicle.mass * speed ** 2 * abs(curvature)
-    return float(np.sqrt(max(grip ** 2 - lateral ** 2, 0.0)))
+    downforce = 0.5 * vehicle.air_density * _effect(vehicle, "downforce", "cl_a_m2", 0.0) * speed * speed
+    grip = vehicle.friction_coefficient * (vehicle.mass * vehicle.gravity * math.cos(grade) + downforce)
+    lateral = vehicle.mass * speed * speed * abs(curvature)
+    return math.sqrt(max(grip * grip - lateral * lateral, 0.0))
 
 
 def _traction_limit(vehicle, accel: float, grade: float, speed: float) -> float:
     """Driven-axle grip with longitudinal load transfer (textbook Eqs. 4.7-4.8), or inf."""
     if "traction_limit" not in vehicle.effects or vehicle.drive == "AWD" or vehicle.chassis is None:
-        return np.inf
+        return math.inf
     h = _effect(vehicle, "traction_limit", "cg_height_m", vehicle.chassis.cg_height)
     chassis = vehicle.chassis
     downforce = 0.5 * vehicle.air_density * _effect(vehicle, "downforce", "cl_a_m2", 0.0) * speed ** 2
-    static = vehicle.mass * vehicle.gravity * np.cos(grade) + downforce
-    transfer = vehicle.mass * h * (accel + vehicle.gravity * np.sin(grade)) / chassis.wheelbase
+    static = vehicle.mass * vehicle.gravity * math.cos(grade) + downforce
+    transfer = vehicle.mass * h * (accel + vehicle.gravity * math.sin(grade)) / chassis.wheelbase
     if vehicle.drive == "FWD":
         load = static * chassis.front_weight_fraction - transfer
     else:
@@ -235,7 +247,7 @@ def drive_lap(track, vehicle, fmu: CarFmu | None = None, *, v0: float | None = N
     rows = []
     gear = rule.best(v0)
     shifting_until, accel, check_at = -1.0, 0.0, 1.0
-    with fmu.session(parameters, v0=v0) as session:
+    with fmu.session(parameters, v0=v0, integrator="midpoint", max_step=CONTROL_STEP) as session:
         k = 0
         while True:
             out = session.outputs()
@@ -284,7 +296,7 @@ def drive_lap(track, vehicle, fmu: CarFmu | None = None, *, v0: float | None = N
             if wanted >= 0.0:
                 push = min(wanted, available, _traction_limit(vehicle, accel, grade, v)) + max(rotating, 0.0)
                 full = rule.force(v, gear)
-                throttle = float(np.clip(push / full, 0.0, 1.0)) if full > 0 else 1.0
+                throttle = min(max(push / full, 0.0), 1.0) if full > 0 else 1.0
                 brake = 0.0
             else:
                 throttle = 0.0

@@ -12,6 +12,7 @@ build) are both accepted.
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import tempfile
@@ -111,14 +112,22 @@ class CarFmu:
             shutil.rmtree(unzipped, ignore_errors=True)
 
     def session(self, parameters: Mapping[str, float] | None = None, *, v0: float = 0.0, s0: float = 0.0,
-                relative_tolerance: float = 1e-6, max_step: float = 0.5) -> "Session":
-        return Session(self, dict(parameters or {}), v0, s0, relative_tolerance, max_step)
+                relative_tolerance: float = 1e-6, max_step: float = 0.5, integrator: str = "cvode") -> "Session":
+        """An initialised instance; ``integrator`` is ``"cvode"`` (adaptive BDF with event
+        location) or ``"midpoint"`` (explicit midpoint rule, second order, steps of at most
+        ``max_step``: for a controller whose inputs hold over a short control step, where the
+        zero-order hold errs more than the integration; it evaluates the model twice a step
+        where CVODE, restarted at every input change, needs several times more)."""
+        if integrator not in ("cvode", "midpoint"):
+            raise FmuError(f"integrator must be 'cvode' or 'midpoint' (got {integrator!r})")
+        return Session(self, dict(parameters or {}), v0, s0, relative_tolerance, max_step, integrator)
 
 
 class Session:
     """One instantiated, initialised FMU in continuous-time mode under an external controller."""
 
-    def __init__(self, car: CarFmu, parameters: dict, v0: float, s0: float, rtol: float, max_step: float):
+    def __init__(self, car: CarFmu, parameters: dict, v0: float, s0: float, rtol: float, max_step: float,
+                 integrator: str = "cvode"):
         from fmpy.fmi2 import FMU2Model
         from fmpy.fmi3 import FMU3Model
         from fmpy.sundials import CVodeSolver
@@ -141,7 +150,7 @@ class Session:
         self.output_names = list(OUTPUTS) + [n for n in car.output_names if n not in OUTPUTS]
         self._input_refs = [refs[n] for n in self.input_names]
         self._output_refs = [refs[n] for n in self.output_names]
-        self.inputs = np.zeros(len(self.input_names))
+        self.inputs = [0.0] * len(self.input_names)
         self.inputs[2] = 1.0  # first gear
         if car.fmi3:
             self.fmu.enterInitializationMode(startTime=0.0)
@@ -157,6 +166,11 @@ class Session:
         self.fmu.enterContinuousTimeMode()
         nx = md.numberOfContinuousStates
         nz = md.numberOfEventIndicators
+        self.max_step = max_step
+        self.fixed = integrator == "midpoint"
+        if self.fixed:
+            self._init_fixed_step(nx)
+            return
         self.solver = CVodeSolver(
             nx=nx, nz=nz,
             get_x=self.fmu.getContinuousStates, set_x=self.fmu.setContinuousStates,
@@ -166,6 +180,70 @@ class Session:
             set_time=self.fmu.setTime, startTime=0.0, maxStep=max_step,
             relativeTolerance=rtol, input=_NoInput(),
         )
+
+    def _init_fixed_step(self, nx: int) -> None:
+        """Raw FMI entry points for the fixed-step loop (fmpy's wrappers cost more than the model)."""
+        from ctypes import POINTER, byref, c_double, c_uint32
+
+        from fmpy.fmi2 import fmi2Boolean
+        from fmpy.fmi3 import fmi3Boolean
+
+        functions = self.fmu._functions
+        prefix = "fmi3" if self.car.fmi3 else "fmi2"
+        self._c = self.fmu.component
+        self._f_time = functions[prefix + "SetTime"]
+        self._f_set_x = functions[prefix + "SetContinuousStates"]
+        self._f_get_x = functions[prefix + "GetContinuousStates"]
+        self._f_dx = functions["fmi3GetContinuousStateDerivatives" if self.car.fmi3 else "fmi2GetDerivatives"]
+        self._f_done = functions[prefix + "CompletedIntegratorStep"]
+        self._nx = nx
+        self._x = np.zeros(nx)
+        self._xs = np.zeros(nx)
+        self._dx = np.zeros(nx)
+        self._px = self._x.ctypes.data_as(POINTER(c_double))
+        self._pxs = self._xs.ctypes.data_as(POINTER(c_double))
+        self._pdx = self._dx.ctypes.data_as(POINTER(c_double))
+        kind = fmi3Boolean if self.car.fmi3 else fmi2Boolean
+        self._enter_event, self._terminate = kind(), kind()
+        self._flag_refs = (byref(self._enter_event), byref(self._terminate))
+        getter = functions["fmi3GetFloat64" if self.car.fmi3 else "fmi2GetReal"]
+        n_out = len(self._output_refs)
+        self._out_vr = (c_uint32 * n_out)(*self._output_refs)
+        self._out_values = (c_double * n_out)()
+        if self.car.fmi3:
+            self._get_outputs = lambda: getter(self._c, self._out_vr, n_out, self._out_values, n_out)
+        else:
+            self._get_outputs = lambda: getter(self._c, self._out_vr, n_out, self._out_values)
+
+    def _check(self, status: int, what: str) -> None:
+        if status > 1:  # fmi2/3 Discard, Error or Fatal
+            raise FmuError(f"the FMU failed to {what} (status {status})")
+
+    def _midpoint_step(self, h: float) -> None:
+        """One explicit midpoint (second-order Runge-Kutta) step of h with the inputs held.
+
+        The first stage is taken at the time and states the FMU already holds, so when the
+        outputs were just read and the inputs did not change the FMU answers from its cache.
+        """
+        c, nx = self._c, self._nx
+        self._check(self._f_get_x(c, self._px, nx), "give its states")
+        self._check(self._f_dx(c, self._pdx, nx), "evaluate its derivatives")
+        t0, x0, xs = self.time, self._x, self._xs
+        np.multiply(self._dx, 0.5 * h, out=xs)
+        xs += x0
+        self._check(self._f_time(c, t0 + 0.5 * h), "set the time")
+        self._check(self._f_set_x(c, self._pxs, nx), "take its states")
+        self._check(self._f_dx(c, self._pdx, nx), "evaluate its derivatives")
+        np.multiply(self._dx, h, out=xs)
+        xs += x0
+        self.time = t0 + h
+        self._check(self._f_time(c, self.time), "set the time")
+        self._check(self._f_set_x(c, self._pxs, nx), "take its states")
+        self._check(self._f_done(c, True, *self._flag_refs), "complete an integrator step")
+        if self._terminate.value:
+            raise FmuError("the FMU requested termination")
+        if self._enter_event.value:
+            self._event()
 
     def _set_inputs(self, values) -> None:
         setter = self.fmu.setFloat64 if self.car.fmi3 else self.fmu.setReal
@@ -187,27 +265,38 @@ class Session:
             self._set_inputs(new_inputs)
         self._update_discrete_states()
         self.fmu.enterContinuousTimeMode()
-        self.solver.reset(self.time)
+        if not self.fixed:
+            self.solver.reset(self.time)
 
     def set_inputs(self, throttle: float, brake_force: float, gear: float, **extra: float) -> None:
         """Apply the controller's inputs; ``extra`` sets the variant's further inputs by name
         (curvature, road_grade, heading of the ExtendedCar). Unchanged inputs cost nothing."""
-        new = self.inputs.copy()
-        new[:3] = throttle, brake_force, gear
+        new = list(self.inputs)
+        new[0], new[1], new[2] = float(throttle), float(brake_force), float(gear)
         for name, value in extra.items():
             try:
-                new[self.input_names.index(name)] = value
+                new[self.input_names.index(name)] = float(value)
             except ValueError:
                 raise FmuError(f"{self.car.path}: the FMU has no input {name!r}") from None
-        if not np.all(np.isfinite(new)):
-            raise FmuError(f"non-finite FMU input {dict(zip(self.input_names, new.tolist()))}")
-        if np.array_equal(new, self.inputs):
+        if not all(map(math.isfinite, new)):
+            raise FmuError(f"non-finite FMU input {dict(zip(self.input_names, new))}")
+        if new == self.inputs:
+            return
+        if self.fixed and new[2] == self.inputs[2]:
+            # continuous inputs may be set in continuous-time mode; a fixed-step integrator has
+            # no history to reset (the gear, a discrete choice, still goes through an event)
+            self.inputs = new
+            self._set_inputs(new)
             return
         self.inputs = new
         self._event(new)
 
     def advance(self, t_next: float) -> None:
-        """Integrate to ``t_next``, stopping and restarting at every state event."""
+        """Integrate to ``t_next``, stopping and restarting at every state event (cvode)."""
+        if self.fixed:
+            while self.time < t_next - 1e-12:
+                self._midpoint_step(min(self.max_step, t_next - self.time))
+            return
         while self.time < t_next - 1e-12:
             state_event, _, reached = self.solver.step(self.time, t_next)
             self.time = reached
@@ -223,6 +312,10 @@ class Session:
                 self._event()
 
     def outputs(self) -> dict[str, float]:
+        if self.fixed:
+            if self._get_outputs() > 1:
+                raise FmuError("the FMU failed to give its outputs")
+            return dict(zip(self.output_names, self._out_values))
         getter = self.fmu.getFloat64 if self.car.fmi3 else self.fmu.getReal
         return dict(zip(self.output_names, getter(self._output_refs)))
 
