@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from lapsim.solvers.fmu import braking_curve, drive_lap, select_gear
+from lapsim.solvers.fmu._driver import StuckLapError
 from lapsim.errors import LapsimError
 from lapsim.solvers.qss import solve_qss
 from lapsim.model import Track
@@ -64,8 +65,26 @@ def test_gear_selection_shifts_up_at_the_shift_speed_and_down_when_slow(car):
 
 def test_a_car_that_cannot_finish_is_reported(track, car):
     hopeless = car.with_params(engine_torque_table=tuple(0.0 for _ in car.engine_torque_table))
-    with pytest.raises(LapsimError, match="did not finish"):
-        drive_lap(track, hopeless, v0=5.0, max_time_factor=0.5)
+    with pytest.raises(LapsimError, match=r"did not finish the lap: stuck at s = \d+ m.*the car has stopped"):
+        drive_lap(track, hopeless, v0=5.0)
+
+
+def test_a_lap_far_behind_the_quasi_steady_lap_is_stopped_not_returned(track, car):
+    # a driver held to a quarter of the QSS time budget is "far slower" within seconds
+    with pytest.raises(StuckLapError, match=r"stuck at s = \d+ m.*in gear \d at \d+ rpm.*far slower than the "
+                                            r"quasi-steady lap"):
+        drive_lap(track, car, max_time_factor=0.25)
+
+
+def test_shift_speed_at_the_rev_limit_drives_the_qss_lap(track, car):
+    """The new user's car: shift_rpm = rev_limit_rpm. The driver shifts at the limiter band
+    instead of sitting on the limiter in first gear (230 s against 118 s before)."""
+    at_limit = car.with_params(shift_speed=car.rev_limit)
+    qss = solve_qss(track, at_limit)
+    fmu = drive_lap(track, at_limit)
+    assert abs(fmu.lap_time - qss.lap_time) / qss.lap_time <= 0.005
+    engine, gear = fmu.table["engine_speed"].to_numpy(), fmu.table["gear"].to_numpy()
+    assert np.all(engine[(gear > 0) & (gear < len(car.gear_ratios))] <= car.rev_limit)
 
 
 def test_both_laps_give_tables_by_time_and_by_distance(track, car, fmu_lap):
@@ -77,3 +96,12 @@ def test_both_laps_give_tables_by_time_and_by_distance(track, car, fmu_lap):
         assert set(by_s["gear"]) <= set(result.table["gear"])
         # the same lap either way: the time at a distance agrees between the two tables
         assert np.interp(2000.0, by_t["s"], by_t["t"]) == pytest.approx(np.interp(2000.0, by_s["s"], by_s["t"]), abs=0.02)
+
+
+def test_an_fmu_check_that_disagrees_with_qss_is_an_error(track, car):
+    from lapsim.driver import FmuDisagreementError, checked_fmu_lap
+
+    lap = checked_fmu_lap(track, car)                       # agrees: the lap comes back
+    assert abs(lap.lap_time - solve_qss(track, car).lap_time) / lap.lap_time <= 0.01
+    with pytest.raises(FmuDisagreementError, match=r"disagrees with the quasi-steady lap .* by [+-]\d"):
+        checked_fmu_lap(track, car, tolerance=1e-7)

@@ -488,3 +488,20 @@ def test_bad_boundary_speeds_and_missing_chassis():
         solve_qss(straight(100.0), make_car(), v_start=-1.0)
     with pytest.raises(LapsimError, match="chassis"):
         qss_batch(circle(50.0), make_car(chassis=None), {"traction_limit.cg_height_m": 0.5})
+
+
+@pytest.mark.parametrize("shift_rpm", [7200.0, 7500.0, 7490.0, 6000.0])
+def test_engaged_gear_never_runs_past_shift_speed_nor_rev_limit(shift_rpm):
+    """The table's gear and engine speed are the gear the kernel drove: below top gear the
+    engine never passes shift_rpm, and never the rev limit in any gear."""
+    car = make_car(shift_speed=shift_rpm * RPM)
+    track = load_track(EXAMPLE_TRACK).resampled(1.0)
+    table = solve_qss(track, car).table
+    gear = table["gear"].to_numpy().astype(int)
+    overall = np.asarray(car.overall_ratios) / car.wheel_radius
+    engine = table["v"].to_numpy() * overall[gear - 1]
+    below_top = gear < len(car.gear_ratios)
+    assert below_top.any() and (~below_top).any()
+    assert np.all(engine[below_top] <= car.shift_speed * (1 + 1e-9))
+    assert np.all(engine <= car.rev_limit * (1 + 1e-9))
+    assert np.allclose(table["engine_speed"].to_numpy(), np.maximum(engine, car.engine_speed_table[0]))

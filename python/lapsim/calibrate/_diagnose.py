@@ -388,8 +388,12 @@ def diagnose(track, vehicle, laps, holdout_laps=None, *, fmu_check: bool = True,
     result.extended_vehicle = best.vehicle if best else base.vehicle
     if fmu_check:
         say("checking with the FMU driver lap")
-        result.fmu_check, result.variant_fmu = _fmu_check(track, base.vehicle, result.extended_vehicle,
-                                                         held_laps or train_laps, variant_fmu if best else None)
+        try:
+            result.fmu_check, result.variant_fmu = _fmu_check(track, base.vehicle, result.extended_vehicle,
+                                                             held_laps or train_laps, variant_fmu if best else None)
+        except LapsimError as exc:
+            say(f"FMU check failed: {exc}")
+            result.fmu_check = {"error": f"FMU check failed: {exc}"}
     return result
 
 
@@ -407,16 +411,18 @@ def _sector_folds(lap, track, folds: int = 3):
 
 def _fmu_check(track, base_vehicle, extended_vehicle, laps, variant_path) -> tuple[dict, Path | None]:
     """Driver lap through the FMU before (base) and after (extended), against the held-out laps."""
-    from lapsim.solvers.fmu import drive_lap
     from lapsim.solvers.fmu import CarFmu
+    from lapsim.solvers.fmu._driver import checked_fmu_lap
 
     variant = None
     fmu = None
     if variant_path is not None:
         variant = build_variant_fmu(extended_vehicle, variant_path)
         fmu = CarFmu(variant, check_current=False)
-    before = drive_lap(track, base_vehicle)
-    after = drive_lap(track, extended_vehicle, fmu) if extended_vehicle is not base_vehicle else before
+    # a lap more than 1 % from the QSS lap of the same car, or a stuck one, raises: the check
+    # failed, and that is what gets reported
+    before = checked_fmu_lap(track, base_vehicle)
+    after = checked_fmu_lap(track, extended_vehicle, fmu) if extended_vehicle is not base_vehicle else before
 
     def summary(result):
         metrics = [compare_lap(lap, result).metrics for lap in laps]

@@ -560,9 +560,9 @@ def lap_check(track, vehicle, lap, method: str = "qss", *, ds: float = 1.0) -> d
     from lapsim.analysis import compare_lap
 
     if method == "fmu":
-        from lapsim.solvers.fmu import drive_lap
+        from lapsim.solvers.fmu._driver import checked_fmu_lap
 
-        simulated = drive_lap(track, vehicle)
+        simulated = checked_fmu_lap(track, vehicle)   # > 1 % from QSS: an error, not a figure
     else:
         from lapsim.solvers.qss import solve_qss
 

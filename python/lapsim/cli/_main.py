@@ -442,6 +442,8 @@ def _cmd_diagnose(args) -> int:
                 "lap_time_error_before_pct", "lap_time_error_after_pct"):
         value = summary[key]
         print(f"{key}: {value:.4g}" if isinstance(value, float) else f"{key}: {value}")
+    if "error" in summary["fmu_check"]:
+        print(f"warning: {summary['fmu_check']['error']}", file=_sys.stderr)
     return 0
 
 

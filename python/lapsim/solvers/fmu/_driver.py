@@ -244,6 +244,7 @@ def drive_lap(track, vehicle, fmu: CarFmu | None = None, *, v0: float | None = N
     ref_s, ref_t = reference["s"].to_numpy(), reference["t"].to_numpy()
     shift_time = _effect(vehicle, "shift_time", "shift_time_s", 0.0)
     mass = vehicle.mass
+    overall = (np.asarray(vehicle.overall_ratios) / vehicle.wheel_radius).tolist()   # engine rad/s per m/s
     rows = []
     gear = rule.best(v0)
     shifting_until, accel, check_at = -1.0, 0.0, 1.0
@@ -304,7 +305,9 @@ def drive_lap(track, vehicle, fmu: CarFmu | None = None, *, v0: float | None = N
             engaged = 0 if time < shifting_until else gear
             session.set_inputs(throttle, brake, engaged, **extra)
             accel = out["a_x"]
-            rows.append((time, s, v, out["a_x"], v * v * curvature, engaged, out["engine_speed"], throttle, brake,
+            # the engine speed in the gear now engaged (the outputs were read in the previous one)
+            engine = v * overall[engaged - 1] if engaged > 0 else out["engine_speed"]
+            rows.append((time, s, v, out["a_x"], v * v * curvature, engaged, engine, throttle, brake,
                          out["engine_torque"], out["traction_force"], out["drag_force"], out["rolling_force"]))
             k += 1
             session.advance(k * CONTROL_STEP)
@@ -313,3 +316,34 @@ def drive_lap(track, vehicle, fmu: CarFmu | None = None, *, v0: float | None = N
         lap_time = float(np.interp(plan.length, [last[1], s], [last[0], time]))
     table = pd.DataFrame(rows, columns=_COLUMNS)
     return LapResult(lap_time=lap_time, table=table, method="fmu")
+
+
+#: An FMU lap further than this from the quasi-steady lap of the same car is a failed check:
+#: the two solvers drive the same car with the same powertrain rule and agree to well under
+#: 0.1 % on a car that laps normally.
+AGREEMENT_TOLERANCE = 0.01
+
+
+class FmuDisagreementError(LapsimError):
+    """The FMU driver lap and the quasi-steady lap of the same car disagree."""
+
+
+def checked_fmu_lap(track, vehicle, fmu: CarFmu | None = None, *,
+                    tolerance: float = AGREEMENT_TOLERANCE) -> "LapResult":
+    """:func:`drive_lap`, verified against ``solve_qss`` of the same car and track.
+
+    Raises :class:`FmuDisagreementError` when the lap times differ by more than ``tolerance``
+    (relative), and :class:`StuckLapError` when the driver gets stuck: a check that fails is
+    reported as a failure, never as a figure.
+    """
+    from .qss import solve_qss
+
+    fmu_lap = drive_lap(track, vehicle, fmu)
+    qss_lap = solve_qss(track, vehicle, v_start=None if track.closed else 0.0)
+    difference = (fmu_lap.lap_time - qss_lap.lap_time) / qss_lap.lap_time
+    if not abs(difference) <= tolerance:
+        raise FmuDisagreementError(
+            f"the FMU driver lap ({fmu_lap.lap_time:.3f} s) disagrees with the quasi-steady lap "
+            f"({qss_lap.lap_time:.3f} s) of {vehicle.name!r} on {track.name!r} by {100 * difference:+.2f} % "
+            f"(more than {100 * tolerance:g} %)")
+    return fmu_lap
