@@ -119,15 +119,17 @@ def test_track_map_from_track_xy_and_without_positions(setup, track):
 
 
 def test_full_load_force_by_hand(car):
+    # the gears the driver uses: below top up to shift_rpm (under the limiter band), top to the limit
+    ratios = np.asarray(car.gear_ratios) * car.final_drive_ratio
     for v in (5.0, 20.0, 45.0):
         best = 0.0
-        for ratio in np.asarray(car.gear_ratios) * car.final_drive_ratio:
+        for k, ratio in enumerate(ratios):
             w = v * ratio / car.wheel_radius
-            if w <= car.rev_limit:
+            if w <= (car.rev_limit if k == len(ratios) - 1 else car.shift_speed):
                 best = max(best, car.driveline_efficiency * float(car.engine_torque(w)) * ratio / car.wheel_radius)
-        assert full_load_force(car, v)[0] == pytest.approx(best, rel=1e-12)
+        assert full_load_force(car, v) == pytest.approx(best, rel=1e-12)
     top_gear = car.gear_ratios[-1] * car.final_drive_ratio
-    assert full_load_force(car, 1.01 * car.rev_limit * car.wheel_radius / top_gear)[0] == 0.0
+    assert full_load_force(car, 1.01 * car.rev_limit * car.wheel_radius / top_gear) == 0.0
 
 
 def test_gg_envelope_points(car):
@@ -139,7 +141,7 @@ def test_gg_envelope_points(car):
         + (car.rolling_resistance_u0 + car.rolling_resistance_u1 * v * v) * fz
     assert ay[0] == pytest.approx(-mu * g / G0) and ay[-1] == pytest.approx(mu * g / G0)
     mid = 100  # a_y = 0
-    assert top[mid] == pytest.approx((min(full_load_force(car, v)[0], mu * fz) - fres) / m / G0)
+    assert top[mid] == pytest.approx((min(full_load_force(car, v), mu * fz) - fres) / m / G0)
     assert bottom[mid] == pytest.approx(-(min(mu * fz, car.max_brake_force) + fres) / m / G0)
     # at the lateral limit only the resistances remain
     assert top[-1] == pytest.approx(-fres / m / G0) and bottom[-1] == pytest.approx(-fres / m / G0)

@@ -44,6 +44,7 @@ import pandas as pd
 from lapsim._io import atomic_write_bytes, atomic_write_text
 from lapsim.errors import LapsimError
 from lapsim.units import G0, KMH
+from lapsim.powertrain import full_load_force  # noqa: F401  (the G-G envelope's traction side; re-exported)
 
 DPI = 110
 
@@ -291,28 +292,11 @@ def track_map_figure(comparison, track=None, *, markers: bool = True):
     return fig
 
 
-def full_load_force(vehicle, speed) -> np.ndarray:
-    """Largest full-load wheel force [N] over the gears at road speed ``speed`` [m/s].
-
-    ``eta T(w_e) i_g i_f / R`` with ``w_e = v i_g i_f / R``; a gear over the rev limit gives
-    nothing, below the first table speed the first torque value applies (clutch slip); the
-    ``power_loss.torque_scale`` effect is honoured.
-    """
-    v = np.atleast_1d(np.asarray(speed, float))
-    ratios = np.asarray(vehicle.overall_ratios, float)
-    w = v[:, None] * ratios[None, :] / vehicle.wheel_radius
-    torque = np.interp(w, vehicle.engine_speed_table, vehicle.engine_torque_table)
-    torque = torque * float(dict(vehicle.effects).get("power_loss", {}).get("torque_scale", 1.0))
-    force = np.where(w <= vehicle.rev_limit * (1 + 1e-9),
-                     vehicle.driveline_efficiency * torque * ratios[None, :] / vehicle.wheel_radius, 0.0)
-    return force.max(axis=1)
-
-
 def gg_envelope(vehicle, speed: float, n: int = 181) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The model's G-G envelope at ``speed`` [m/s]: (a_y, a_x_max, a_x_min), all in g.
 
     Friction circle ``F_x^2 + F_y^2 <= (mu F_z)^2`` with ``F_z = m g + 1/2 rho ClA v^2``; the
-    acceleration side is also limited by the full-load force (:func:`full_load_force`), the
+    acceleration side is also limited by the full-load force (``lapsim.powertrain.full_load_force``), the
     braking side by ``max_brake_force``; drag and rolling resistance ``(u0 + u1 v^2) F_z`` pull
     both sides back (they help braking), as in paper Fig. 1.
     """
@@ -325,7 +309,7 @@ def gg_envelope(vehicle, speed: float, n: int = 181) -> tuple[np.ndarray, np.nda
             + (vehicle.rolling_resistance_u0 + vehicle.rolling_resistance_u1 * v * v) * fz)
     fy = np.linspace(-fmax, fmax, n)
     grip_x = np.sqrt(np.maximum(fmax * fmax - fy * fy, 0.0))
-    fe = float(full_load_force(vehicle, v)[0])
+    fe = float(full_load_force(vehicle, v))
     ax_max = (np.minimum(fe, grip_x) - fres) / m
     ax_min = -(np.minimum(grip_x, vehicle.max_brake_force) + fres) / m
     return fy / m / G0, ax_max / G0, ax_min / G0
