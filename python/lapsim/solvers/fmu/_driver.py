@@ -218,11 +218,13 @@ def _stuck(why: str, s: float, time: float, v: float, gear: int, engine_speed: f
 
 
 def drive_lap(track, vehicle, fmu: CarFmu | None = None, *, v0: float | None = None,
-              max_time_factor: float = STUCK_TIME_FACTOR) -> "LapResult":
+              max_time_factor: float = STUCK_TIME_FACTOR, integrator: str = "midpoint") -> "LapResult":
     """One flying lap of ``track`` by the driver in closed loop with the car FMU.
 
     The start speed is the quasi-steady lap's speed at s = 0, so a closed lap starts as it
-    ends. The ExtendedCar FMU is used when the vehicle has effects, else the base car.
+    ends. The ExtendedCar FMU is used when the vehicle has effects, else the base car. The FMU
+    is integrated with the explicit midpoint rule at the control step (``integrator="cvode"``:
+    adaptive BDF, several times slower, for comparison).
 
     Raises :class:`StuckLapError` (saying where and why) when the car stops, or when the lap
     falls behind ``max_time_factor`` times the quasi-steady lap's time to the same point
@@ -248,7 +250,8 @@ def drive_lap(track, vehicle, fmu: CarFmu | None = None, *, v0: float | None = N
     rows = []
     gear = rule.best(v0)
     shifting_until, accel, check_at = -1.0, 0.0, 1.0
-    with fmu.session(parameters, v0=v0, integrator="midpoint", max_step=CONTROL_STEP) as session:
+    with fmu.session(parameters, v0=v0, integrator=integrator,
+                     max_step=CONTROL_STEP if integrator == "midpoint" else 0.5) as session:
         k = 0
         while True:
             out = session.outputs()

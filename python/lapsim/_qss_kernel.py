@@ -1,0 +1,412 @@
+"""The compiled QSS kernel: corner limits, braking (backward) and acceleration (forward) passes.
+
+One lap is :func:`lap`; :func:`batch` runs the same function over parameter sets with
+``prange``.  Everything is in ``q = v^2`` on the track's uniform grid (step ``ds``); the
+physics is described in ``lapsim.qss``.  Every effect is a branch on a flag inside the same
+loop, with its per-sample parameters in one row of ``P`` (column indices below), so that a new
+effect is a new column, a new flag and a new term where the forces are formed:
+
+* ``_grip``: the tyre force available along the path given the lateral force (the friction
+  circle ``sqrt(F_max^2 - F_y^2)``; a friction ellipse with separate lateral / braking /
+  traction mu and an exponent, or load-sensitive mu, go here);
+* ``_resistance``: ``F_z`` and the resistances at one point and speed;
+* ``_engine``: the full-load force from the powertrain's table (or per gear).
+
+Both passes use the explicit midpoint rule (second order in ``ds``): the braking step from
+point j back to i evaluates the deceleration at the half step.  Work arrays are allocated per
+call and per sample: no state is kept between calls.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+Q_FLOOR = 1e-4          # (0.01 m/s)^2: a speed floor so that an impossible hill cannot divide by 0
+MAX_LAPS = 12           # closed-lap passes stop when periodic, at the latest after this many
+
+# columns of the per-sample parameter matrix P
+(M, MU, U0, U1, CD, CZ, INV_CA, FBMAX, FSCALE, XSCALE, OFFSET, QCAP, MG, MA, MB, TL_SIGN, TL_FRAC,
+ TL_HL, SHIFT_T, GSCALE, WC, WS, REV2_TOP, CAP2_LOW, IFR2, MU_X_BRAKE, MU_X_DRIVE, MU_Y, ELLIPSE_N) = range(29)
+N_PARAMS = 29
+
+# flags
+(F_GRADE, F_WIND, F_DOWN, F_CDRAG, F_ROT, F_TL, F_SHIFT, F_PER_GEAR, F_NEWTON, F_ELLIPSE) = range(10)
+N_FLAGS = 10
+
+
+@njit(cache=True)
+def _grip(p, fz, fy, braking, ellipse):
+    """Longitudinal tyre force left when the tyres carry the lateral force ``fy`` (>= 0).
+
+    Friction circle ``sqrt((mu F_z)^2 - F_y^2)``; with the ellipse flag,
+    ``mu_x F_z (1 - (F_y / (mu_y F_z))^n)^(1/n)`` with mu_x for braking or traction.
+    """
+    if not ellipse:
+        fmax = p[MU] * fz
+        av2 = fmax * fmax - fy * fy
+        return math.sqrt(av2) if av2 > 0.0 else 0.0
+    fy_max = p[MU_Y] * fz
+    if fy_max <= 0.0 or fy >= fy_max:
+        return 0.0
+    n = p[ELLIPSE_N]
+    mux = p[MU_X_BRAKE] if braking else p[MU_X_DRIVE]
+    return mux * fz * (1.0 - (fy / fy_max) ** n) ** (1.0 / n)
+
+
+@njit(cache=True)
+def _resistance(p, flags, i, q, fy, Z0, FG, CH, SH):
+    """(F_z, F_res) at point i and speed q: drag, rolling, grade, cornering drag."""
+    if flags[F_GRADE]:
+        z0 = Z0[i]
+    else:
+        z0 = p[MG]
+    fz = z0 + p[CZ] * q if flags[F_DOWN] else z0
+    if flags[F_WIND]:
+        vr = math.sqrt(q) + (p[WC] * CH[i] + p[WS] * SH[i])
+        fd = p[CD] * (vr * abs(vr))
+    else:
+        fd = p[CD] * q
+    fres = fd + (p[U0] + p[U1] * q) * fz
+    if flags[F_GRADE]:
+        fres += FG[i]
+    if flags[F_CDRAG]:
+        fres += p[INV_CA] * fy * fy
+    return fz, fres
+
+
+@njit(cache=True)
+def _engine(p, flags, q, G, S, GEAR, H, HS, band, gr2):
+    """(full-load force before force_scale, gear index) at q from the powertrain's tables."""
+    x = q * p[XSCALE]
+    jx = int(x)
+    if not flags[F_PER_GEAR]:
+        jo = jx + int(p[OFFSET])
+        return G[jo] + (x - jx) * S[jo], GEAR[jo]
+    # many rev limits in one batch: per-gear tables without the cut, the powertrain's caps
+    # (upshift speed below top, rev limit in top) and limiter ramp applied per sample
+    ng = H.shape[0]
+    best, gi = 0.0, ng - 1
+    xi = q * p[IFR2]
+    for g in range(ng):
+        w2 = xi * gr2[g]
+        if g == ng - 1:
+            if w2 > p[REV2_TOP] * (1.0 + 1e-12):
+                continue
+        elif w2 > p[CAP2_LOW] * (1.0 + 1e-12):
+            continue
+        h = H[g, jx] + (x - jx) * HS[g, jx]
+        if g == ng - 1:
+            ramp = (math.sqrt(p[REV2_TOP]) - math.sqrt(w2)) / band
+            h *= min(max(ramp, 0.0), 1.0)
+        if h > best:
+            best, gi = h, g
+    return best, gi
+
+
+@njit(cache=True)
+def _f_and_slope(p, flags, mk, z0, fg, wind, q):
+    """f(q) = F_y^2 + F_res^2 - F_max^2 and df/dq for the corner-limit Newton."""
+    mu, u0, u1, cd, cz, inv_ca = p[MU], p[U0], p[U1], p[CD], p[CZ], p[INV_CA]
+    fy = mk * q
+    fz = z0 + cz * q
+    fmax = mu * fz
+    if flags[F_WIND]:
+        v = math.sqrt(max(q, 1e-12))
+        vr = v + wind
+        fd = cd * vr * abs(vr)
+        dfd = cd * abs(vr) / v
+    else:
+        fd = cd * q
+        dfd = cd
+    fres = fd + (u0 + u1 * q) * fz + fg + inv_ca * fy * fy
+    dres = dfd + u1 * fz + (u0 + u1 * q) * cz + 2.0 * inv_ca * fy * mk
+    return fy * fy + fres * fres - fmax * fmax, 2.0 * (fy * mk + fres * dres - fmax * mu * cz)
+
+
+@njit(cache=True)
+def _corner_limit(p, flags, mk, z0, fg, wind):
+    """Largest q with F_y^2 + F_res^2 <= F_max^2 at one point, capped at q_cap."""
+    q_cap = p[QCAP]
+    mu = p[MU]
+    if not flags[F_NEWTON]:
+        # f(q) = (mk^2 + r1^2) q^2 + 2 r0 r1 q + r0^2 - F^2, r0 = fg + u0 z0, r1 = u1 z0 + cd
+        fmax = mu * z0
+        r0 = fg + p[U0] * z0
+        r1 = p[U1] * z0 + p[CD]
+        dd = (fmax - r0) * (fmax + r0)
+        if not dd > 0.0:
+            return min(Q_FLOOR, q_cap)
+        b = r0 * r1
+        den = b + math.sqrt(b * b + (mk * mk + r1 * r1) * dd)
+        q = dd / den if den > 0.0 else math.inf
+        return min(q, q_cap)
+    den = mk - mu * p[CZ]
+    q = min(mu * z0 / den if den > 0.0 else math.inf, q_cap)
+    f0, _ = _f_and_slope(p, flags, mk, z0, fg, wind, q)
+    if not f0 > 0.0:
+        return q
+    fa0, _ = _f_and_slope(p, flags, mk, z0, fg, wind, 0.0)
+    if fa0 >= 0.0:             # cannot even stand still (grade steeper than the grip)
+        return Q_FLOOR
+    lo, hi = 0.0, q
+    for _ in range(200):
+        fa, dfa = _f_and_slope(p, flags, mk, z0, fg, wind, q)
+        if fa > 0.0:
+            hi = q
+        else:
+            lo = q
+        qn = q - fa / dfa
+        if not (lo < qn < hi):
+            qn = 0.5 * (lo + hi)
+        done = abs(qn - q) <= 1e-13 * q or fa == 0.0 or hi - lo <= 1e-13 * hi
+        q = qn
+        if done:
+            break
+    return q
+
+
+@njit(cache=True)
+def _backward(p, flags, V, MK, Z0, FG, CH, SH, n, ds, i_from, q, check):
+    """Braking pass from point i_from + 1 down to 0 (mod n); True if it met the stored lap.
+
+    ``q_i = q_j + 2 ds d``, d the deceleration (brakes up to max_brake_force, or the grip
+    left, plus the resistances) evaluated at the midpoint of the step (explicit midpoint).
+    """
+    k2 = 2.0 * ds / p[M]
+    fbmax = p[FBMAX]
+    ellipse = flags[F_ELLIPSE]
+    monotone = not (flags[F_GRADE] or flags[F_WIND])   # then braking only adds speed backwards
+    for i in range(i_from, -1, -1):
+        j = i + 1
+        if j == n:
+            j = 0
+        lim = V[i]
+        if monotone and q >= lim:
+            if check:
+                return True
+            q = lim
+            continue
+        fy = MK[j] * q
+        fz, fres = _resistance(p, flags, j, q, fy, Z0, FG, CH, SH)
+        fb = min(_grip(p, fz, fy, True, ellipse), fbmax)
+        qn = q + k2 * (fb + fres)
+        if qn < Q_FLOOR:
+            qn = Q_FLOOR
+        if qn < lim:
+            V[i] = qn
+            q = qn
+        else:
+            if check:
+                return True
+            q = lim
+    return False
+
+
+@njit(cache=True)
+def _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2, ds):
+    """(F_x - F_res, 2 ds / m_eff, gear index) at point i and speed q at full throttle."""
+    m = p[M]
+    fy = MK[i] * q
+    fz, fres = _resistance(p, flags, i, q, fy, Z0, FG, CH, SH)
+    table, gi = _engine(p, flags, q, G, S, GEAR, H, HS, band, gr2)
+    ft = p[FSCALE] * table
+    if flags[F_SHIFT]:
+        ft = ft * (1.0 - cf)
+    avail = _grip(p, fz, fy, False, flags[F_ELLIPSE])
+    fx = ft if ft < avail else avail
+    if flags[F_ROT]:
+        meff = p[MA] + p[MB] * gr2[gi]
+    else:
+        meff = m
+    if flags[F_TL]:
+        den = 1.0 + p[TL_SIGN] * p[MU] * p[TL_HL] / meff
+        if den > 0.0:
+            gsin = FG[i] / m if flags[F_GRADE] else 0.0
+            ftl = p[MU] * (p[TL_FRAC] * fz + p[TL_SIGN] * p[TL_HL] * (fres / meff - gsin)) / den
+            if ftl < fx:
+                fx = ftl
+    return fx - fres, 2.0 * ds / meff, gi
+
+
+@njit(cache=True)
+def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2, n, ds,
+             i_from, i_to, q, check, state):
+    """Acceleration pass, midpoint steps i -> i + 1 (mod n), clipped at the braking envelope.
+
+    ``state`` = (engaged gear, coast distance left, last step clipped) for shift_time: at an
+    upshift the engine force is off over the next ``v t_s`` metres, and the engaged gear only
+    goes down where the envelope holds the car (a coast through a shift does not hunt).
+    Returns (met the stored lap, state).
+    """
+    gprev, rem, clipped = state
+    shift = flags[F_SHIFT]
+    st = p[SHIFT_T]
+    inv_ds = 1.0 / ds
+    qcap = p[QCAP]
+    cf = 0.0
+    # the largest loss of q over one step at full throttle with no resistance help: a step
+    # from q - drop >= ceiling ends above it whatever the engine does (braking zone)
+    plain = not (shift or flags[F_GRADE] or flags[F_WIND] or flags[F_DOWN] or flags[F_CDRAG])
+    drop = 2.0 * ds / p[M] * (p[CD] * qcap + (p[U0] + p[U1] * qcap) * p[MG]) if plain else 0.0
+    for i in range(i_from, i_to):
+        j = i + 1
+        if j == n:
+            j = 0
+        if plain and q - drop >= V[j]:
+            if check:
+                return True, (gprev, rem, clipped)
+            q = V[j]
+            continue
+        if shift:
+            gi = _engine(p, flags, q, G, S, GEAR, H, HS, band, gr2)[1]
+            if gi > gprev:
+                rem = math.sqrt(q) * st
+                gprev = gi
+            elif clipped:
+                gprev = gi
+            cf = min(rem * inv_ds, 1.0)
+            rem = max(rem - ds, 0.0)
+        f1, kk, _ = _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2, ds)
+        qm = q + 0.5 * kk * f1
+        if qm < Q_FLOOR:
+            qm = Q_FLOOR
+        elif qm > qcap:
+            qm = qcap
+        f2, kk, _ = _drive(p, flags, i, qm, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2, ds)
+        qn = q + kk * f2
+        if qn < Q_FLOOR:
+            qn = Q_FLOOR
+        if shift:
+            # the engaged gear depends on whether the braking envelope stopped the step, so
+            # compare with the envelope itself (CEIL), not with the previous lap's values
+            lim = CEIL[j]
+            clipped = qn >= lim
+            if clipped:
+                qn = lim
+            if check and qn == V[j] and REM[j] == rem and GP[j] == gprev and CL[j] == clipped:
+                return True, (gprev, rem, clipped)
+            V[j] = qn
+            REM[j] = rem
+            GP[j] = gprev
+            CL[j] = clipped
+            q = qn
+            continue
+        lim = V[j]
+        if qn < lim:
+            V[j] = qn
+            q = qn
+        else:
+            if check:
+                return True, (gprev, rem, clipped)
+            q = lim
+    return False, (gprev, rem, clipped)
+
+
+@njit(cache=True)
+def lap(p, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2, V, GP):
+    """One lap of the sample with parameters ``p``: fills V (q at every point) and GP (engaged
+    gear index, with shift_time), returns the lap time."""
+    n = absk.size
+    m = p[M]
+    MK = m * absk
+    if flags[F_GRADE]:
+        t = p[GSCALE] * grade
+        c = 1.0 / np.sqrt(1.0 + t * t)
+        Z0 = p[MG] * c
+        FG = p[MG] * (t * c)
+    else:
+        Z0 = np.empty(0)
+        FG = np.empty(0)
+    # 1. corner limits
+    for i in range(n):
+        z0 = Z0[i] if flags[F_GRADE] else p[MG]
+        fg = FG[i] if flags[F_GRADE] else 0.0
+        wind = p[WC] * CH[i] + p[WS] * SH[i] if flags[F_WIND] else 0.0
+        V[i] = _corner_limit(p, flags, MK[i], z0, fg, wind)
+    # 2. braking pass
+    if closed:
+        _backward(p, flags, V, MK, Z0, FG, CH, SH, n, ds, n - 1, V[0], False)
+        for _ in range(MAX_LAPS - 1):
+            start = V[0]
+            if _backward(p, flags, V, MK, Z0, FG, CH, SH, n, ds, n - 1, V[0], True) \
+                    or abs(V[0] - start) <= 1e-12 * start:
+                break
+    else:
+        if v_end2 >= 0.0:
+            V[n - 1] = min(V[n - 1], v_end2)
+        _backward(p, flags, V, MK, Z0, FG, CH, SH, n, ds, n - 2, V[n - 1], False)
+    # 3. acceleration pass
+    shift = flags[F_SHIFT]
+    if shift:
+        CEIL = V.copy()
+        REM = np.zeros(n)
+        CL = np.ones(n, dtype=np.bool_)
+    else:
+        CEIL = np.empty(0)
+        REM = np.empty(0)
+        CL = np.empty(0, dtype=np.bool_)
+    if closed:
+        # start at the slowest point: the car is on its limit there, so the second lap that
+        # makes the start speed consistent usually stops after a step or two
+        i0 = int(np.argmin(V))
+        q_s = V[i0]
+        st_s = (_engine(p, flags, q_s, G, S, GEAR, H, HS, band, gr2)[1], 0.0, True)
+        for lap_no in range(MAX_LAPS):
+            done, st_e = _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band,
+                                  gr2, n, ds, i0, n, q_s, lap_no > 0, st_s)
+            if not done:
+                done, st_e = _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS,
+                                      band, gr2, n, ds, 0, i0, V[0], lap_no > 0, st_e)
+            same = (not shift) or (st_e[0] == st_s[0] and st_e[1] == st_s[1] and st_e[2] == st_s[2])
+            if done or (abs(V[i0] - q_s) <= 1e-12 * q_s and same):
+                break
+            q_s, st_s = V[i0], st_e
+    else:
+        q0 = min(V[0], v_start2)
+        V[0] = q0
+        st0 = (_engine(p, flags, q0, G, S, GEAR, H, HS, band, gr2)[1], 0.0, True)
+        _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2, n, ds,
+                 0, n - 1, q0, False, st0)
+    # 4. lap time: sum of ds / v_mid
+    total = 0.0
+    v_prev = math.sqrt(V[0])
+    for i in range(1, n):
+        v = math.sqrt(V[i])
+        total += 2.0 * ds / (v_prev + v)
+        v_prev = v
+    if closed:
+        total += 2.0 * ds / (v_prev + math.sqrt(V[0]))
+    return total
+
+
+@njit(cache=True, parallel=True)
+def batch(P, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
+          times, speed, keep_speed):
+    """:func:`lap` for every row of P (prange over samples); speed (N, n) filled if keep_speed."""
+    n = absk.size
+    for k in prange(P.shape[0]):
+        V = np.empty(n)
+        GP = np.zeros(n if flags[F_SHIFT] else 0, dtype=np.int64)
+        times[k] = lap(P[k], flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed,
+                       v_start2, v_end2, V, GP)
+        if keep_speed:
+            for i in range(n):
+                speed[k, i] = math.sqrt(V[i])
+
+
+@njit(cache=True)
+def batch_serial(P, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
+                 times, speed, keep_speed):
+    """:func:`batch` on one thread (inside worker processes: no threading layer after a fork)."""
+    n = absk.size
+    for k in range(P.shape[0]):
+        V = np.empty(n)
+        GP = np.zeros(n if flags[F_SHIFT] else 0, dtype=np.int64)
+        times[k] = lap(P[k], flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed,
+                       v_start2, v_end2, V, GP)
+        if keep_speed:
+            for i in range(n):
+                speed[k, i] = math.sqrt(V[i])
