@@ -1,10 +1,9 @@
-"""QSS cases that the compiled kernel must reproduce from the kernels it replaced.
+"""QSS cases over every effect and kernel path (all effects, open and closed tracks, batches).
 
-tests/data/qss_old_kernels.json holds the lap times and speed traces (every 7th point) of
-these cases (every lap time; the speed traces of the first few samples of a batch)
-computed by the pure-Python and numpy kernels (scalar for N <= 24, vectorised
-above, per-gear for many rev limits) before they were removed; scripts/qss_reference_cases
-regenerates it (only meaningful on a commit that still has the old kernels).
+The compiled kernel reproduced the pure-Python/numpy kernels on these cases within 5.3e-6
+(lap time) and 1.6e-7 (speed) before they were removed (commit "qss: one numba kernel ...",
+tests/test_qss_kernel.py there); the second-order braking step changed the numbers since.
+scripts/bench_lap uses ALL_EFFECTS and hilly().
 """
 
 from __future__ import annotations

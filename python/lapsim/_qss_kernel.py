@@ -25,6 +25,10 @@ import numpy as np
 from numba import njit, prange
 
 Q_FLOOR = 1e-4          # (0.01 m/s)^2: a speed floor so that an impossible hill cannot divide by 0
+# Midpoint-stage iterations of the braking step: next to an apex the braking grip left,
+# sqrt(F_max^2 - F_y^2), rises from zero like a square root, and one more pass of the
+# midpoint stage follows it much better on a coarse grid (Fuji at 5 m: -0.13 % -> -0.10 %).
+MIDPOINT_PASSES = 2
 MAX_LAPS = 12           # closed-lap passes stop when periodic, at the latest after this many
 
 # columns of the per-sample parameter matrix P
@@ -169,11 +173,12 @@ def _corner_limit(p, flags, mk, z0, fg, wind):
 
 
 @njit(cache=True)
-def _backward(p, flags, V, MK, Z0, FG, CH, SH, n, ds, i_from, q, check):
+def _backward(p, flags, V, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, n, ds, i_from, q, check):
     """Braking pass from point i_from + 1 down to 0 (mod n); True if it met the stored lap.
 
     ``q_i = q_j + 2 ds d``, d the deceleration (brakes up to max_brake_force, or the grip
-    left, plus the resistances) evaluated at the midpoint of the step (explicit midpoint).
+    left, plus the resistances) evaluated at the middle of the step (explicit midpoint rule:
+    second order, as the acceleration pass).
     """
     k2 = 2.0 * ds / p[M]
     fbmax = p[FBMAX]
@@ -189,8 +194,20 @@ def _backward(p, flags, V, MK, Z0, FG, CH, SH, n, ds, i_from, q, check):
                 return True
             q = lim
             continue
+        # stage 1 at point j, stage 2 at the middle of the step (track terms there: Xh[i])
         fy = MK[j] * q
         fz, fres = _resistance(p, flags, j, q, fy, Z0, FG, CH, SH)
+        fb = min(_grip(p, fz, fy, True, ellipse), fbmax)
+        qm = q + 0.5 * k2 * (fb + fres)
+        if qm < Q_FLOOR:
+            qm = Q_FLOOR
+        for _ in range(MIDPOINT_PASSES - 1):
+            fy = MKh[i] * qm
+            fz, fres = _resistance(p, flags, i, qm, fy, Z0h, FGh, CHh, SHh)
+            fb = min(_grip(p, fz, fy, True, ellipse), fbmax)
+            qm = q + 0.5 * k2 * (fb + fres)
+        fy = MKh[i] * qm
+        fz, fres = _resistance(p, flags, i, qm, fy, Z0h, FGh, CHh, SHh)
         fb = min(_grip(p, fz, fy, True, ellipse), fbmax)
         qn = q + k2 * (fb + fres)
         if qn < Q_FLOOR:
@@ -232,8 +249,8 @@ def _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2,
 
 
 @njit(cache=True)
-def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2, n, ds,
-             i_from, i_to, q, check, state):
+def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS,
+             band, gr2, n, ds, i_from, i_to, q, check, state):
     """Acceleration pass, midpoint steps i -> i + 1 (mod n), clipped at the braking envelope.
 
     ``state`` = (engaged gear, coast distance left, last step clipped) for shift_time: at an
@@ -275,7 +292,7 @@ def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, G, S, GEAR, H, 
             qm = Q_FLOOR
         elif qm > qcap:
             qm = qcap
-        f2, kk, _ = _drive(p, flags, i, qm, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2, ds)
+        f2, kk, _ = _drive(p, flags, i, qm, cf, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
         qn = q + kk * f2
         if qn < Q_FLOOR:
             qn = Q_FLOOR
@@ -306,6 +323,17 @@ def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, G, S, GEAR, H, 
 
 
 @njit(cache=True)
+def _halves(x, closed):
+    """Mean of each point and the next (wrapping on a closed lap; the last point kept open)."""
+    n = x.size
+    out = np.empty(n)
+    for i in range(n - 1):
+        out[i] = 0.5 * (x[i] + x[i + 1])
+    out[n - 1] = 0.5 * (x[n - 1] + x[0]) if closed else x[n - 1]
+    return out
+
+
+@njit(cache=True)
 def lap(p, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2, V, GP):
     """One lap of the sample with parameters ``p``: fills V (q at every point) and GP (engaged
     gear index, with shift_time), returns the lap time."""
@@ -320,6 +348,12 @@ def lap(p, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed,
     else:
         Z0 = np.empty(0)
         FG = np.empty(0)
+    # track terms in the middle of each step i -> i + 1 (the midpoint stages)
+    MKh = _halves(MK, closed)
+    Z0h = _halves(Z0, closed) if flags[F_GRADE] else Z0
+    FGh = _halves(FG, closed) if flags[F_GRADE] else FG
+    CHh = _halves(CH, closed) if flags[F_WIND] else CH
+    SHh = _halves(SH, closed) if flags[F_WIND] else SH
     # 1. corner limits
     for i in range(n):
         z0 = Z0[i] if flags[F_GRADE] else p[MG]
@@ -328,16 +362,16 @@ def lap(p, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed,
         V[i] = _corner_limit(p, flags, MK[i], z0, fg, wind)
     # 2. braking pass
     if closed:
-        _backward(p, flags, V, MK, Z0, FG, CH, SH, n, ds, n - 1, V[0], False)
+        _backward(p, flags, V, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, n, ds, n - 1, V[0], False)
         for _ in range(MAX_LAPS - 1):
             start = V[0]
-            if _backward(p, flags, V, MK, Z0, FG, CH, SH, n, ds, n - 1, V[0], True) \
+            if _backward(p, flags, V, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, n, ds, n - 1, V[0], True) \
                     or abs(V[0] - start) <= 1e-12 * start:
                 break
     else:
         if v_end2 >= 0.0:
             V[n - 1] = min(V[n - 1], v_end2)
-        _backward(p, flags, V, MK, Z0, FG, CH, SH, n, ds, n - 2, V[n - 1], False)
+        _backward(p, flags, V, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, n, ds, n - 2, V[n - 1], False)
     # 3. acceleration pass
     shift = flags[F_SHIFT]
     if shift:
@@ -355,11 +389,12 @@ def lap(p, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed,
         q_s = V[i0]
         st_s = (_engine(p, flags, q_s, G, S, GEAR, H, HS, band, gr2)[1], 0.0, True)
         for lap_no in range(MAX_LAPS):
-            done, st_e = _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band,
+            done, st_e = _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS,
+                                  band,
                                   gr2, n, ds, i0, n, q_s, lap_no > 0, st_s)
             if not done:
-                done, st_e = _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS,
-                                      band, gr2, n, ds, 0, i0, V[0], lap_no > 0, st_e)
+                done, st_e = _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR,
+                                      H, HS, band, gr2, n, ds, 0, i0, V[0], lap_no > 0, st_e)
             same = (not shift) or (st_e[0] == st_s[0] and st_e[1] == st_s[1] and st_e[2] == st_s[2])
             if done or (abs(V[i0] - q_s) <= 1e-12 * q_s and same):
                 break
@@ -368,7 +403,8 @@ def lap(p, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed,
         q0 = min(V[0], v_start2)
         V[0] = q0
         st0 = (_engine(p, flags, q0, G, S, GEAR, H, HS, band, gr2)[1], 0.0, True)
-        _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2, n, ds,
+        _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS,
+                                  band, gr2, n, ds,
                  0, n - 1, q0, False, st0)
     # 4. lap time: sum of ds / v_mid
     total = 0.0

@@ -21,13 +21,15 @@ Per point ``s_i`` of the track's uniform grid (step ``ds``), everything in ``q =
    cornering drag and wind ``f(q)`` is a quadratic (closed form), otherwise a safeguarded Newton.
    (On a long constant corner the forward pass would settle on this speed by itself; the limit
    matters for where braking ends, i.e. the corner entry speed.)
-2. Backward (braking) pass: ``q_i = min(q_lim,i, q_{i+1} + 2 ds d_{i+1})`` with
-   ``m d = min(sqrt(F_max^2 - F_y^2), max_brake_force) + F_res`` (explicit, from the known point).
+2. Backward (braking) pass: ``q_i = min(q_lim,i, q_{i+1} + 2 ds d)`` with
+   ``m d = min(sqrt(F_max^2 - F_y^2), max_brake_force) + F_res`` evaluated at the middle of
+   the step (explicit midpoint rule, its stage iterated once more: second order in ``ds``).
 3. Forward (acceleration) pass under that envelope: ``dq/ds = 2 (F_x - F_res) / m_eff`` with
    ``F_x = min(F_e, sqrt(F_max^2 - F_y^2)[, driven-axle limit])``, integrated with the midpoint
-   rule (RK2: ``q_m = q_i + ds a(q_i)``, ``q_{i+1} = q_i + 2 ds a(q_m)``) and clipped at the
-   envelope.  Clipping the forward pass at the backward envelope gives exactly
-   ``min(forward, backward)`` (the step is monotone) without storing both.
+   rule (RK2: ``q_m = q_i + ds a(s_i, q_i)``, ``q_{i+1} = q_i + 2 ds a(s_i + ds/2, q_m)``, the
+   track terms of the half step the mean of its two points) and clipped at the envelope.
+   Clipping the forward pass at the backward envelope gives exactly ``min(forward, backward)``
+   (the step is monotone) without storing both.
 4. Closed laps start the forward pass at the slowest point and repeat the lap until the state at
    the start equals the state at the end (the repeat stops where it meets the first lap, usually
    at once), so the speed at ``s = 0`` equals the speed at ``s = L``; the braking pass likewise.
@@ -542,22 +544,32 @@ class _Setup:
 # --------------------------------------------------------------------------- lap time, table
 
 
-def _forces(su: _Setup, idx: np.ndarray, q: np.ndarray) -> dict:
-    """Longitudinal forces of one sample at points idx and speeds q (vectorised over points)."""
+def _halves(x: np.ndarray, closed: bool) -> np.ndarray:
+    """Mean of each point and the next: the track terms of the kernel's midpoint stages."""
+    nxt = np.roll(x, -1)
+    if not closed:
+        nxt[-1] = x[-1]
+    return 0.5 * (x + nxt)
+
+
+def _forces(su: _Setup, idx: np.ndarray, q: np.ndarray, half: bool = False) -> dict:
+    """Longitudinal forces of one sample at points idx and speeds q (vectorised over points);
+    ``half``: with the track terms of the middle of the steps idx -> idx + 1."""
     x = q * su.xscale
     jx = x.astype(np.intp)
     jo = jx + int(su.offset)
     ft = su.force_scale * (su.G[jo] + (x - jx) * su.S[jo])
     gi = su.gear_tab[jo]
     m = float(su.m)
-    fy = (m * su.absk[idx]) * q
+    terms = (lambda a: _halves(a, su.closed)[idx]) if half else (lambda a: a[idx])
+    fy = (m * terms(su.absk)) * q
     if su.grade_on:
-        z0, fg = su.mg * su.cos_p[idx], su.mg * su.sin_p[idx]
+        z0, fg = su.mg * terms(su.cos_p), su.mg * terms(su.sin_p)
     else:
         z0, fg = su.mg, 0.0
     fz = z0 + su.cz * q
     if su.wind_on:
-        vr = np.sqrt(q) + (su.wc * su.ch[idx] + su.ws * su.sh[idx])
+        vr = np.sqrt(q) + (su.wc * terms(su.ch) + su.ws * terms(su.sh))
         fd = su.cd * (vr * np.abs(vr))
     else:
         fd = su.cd * q
@@ -596,14 +608,14 @@ def _table(su: _Setup, q: np.ndarray, engaged: list | None = None) -> pd.DataFra
     # the full-throttle midpoint step, replayed
     f1 = _forces(su, pts, q)
     qm = np.clip(q + 0.5 * (2.0 * ds / f1["meff"]) * (f1["drive"] - f1["fres"]), _Q_FLOOR, q_cap)
-    f2 = _forces(su, pts, qm)
+    f2 = _forces(su, pts, qm, half=True)
     q_wot = np.maximum(q + (2.0 * ds / f2["meff"]) * (f2["drive"] - f2["fres"]), _Q_FLOOR)
     wot = q_next >= q_wot * (1.0 - 1e-9)
     # braking, as in the backward pass (from the next point)
     fb = _forces(su, nxt, q_next)
     brake = -(m * ax + fb["fres"])
     braking = ~wot & (brake > 1e-9 * float(su.mg))
-    mid = _forces(su, pts, 0.5 * (q + q_next))
+    mid = _forces(su, pts, 0.5 * (q + q_next), half=True)
     with np.errstate(divide="ignore", invalid="ignore"):
         part = np.clip((mid["meff"] * ax + mid["fres"]) / mid["drive"], 0.0, 1.0)
     throttle = np.where(wot, 1.0, np.where(braking, 0.0, np.nan_to_num(part, nan=0.0)))
