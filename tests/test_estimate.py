@@ -453,3 +453,27 @@ def test_bench_script_runs(tmp_path):
                          capture_output=True, text=True, env=env, timeout=300)
     assert res.returncode == 0, res.stderr
     assert "evaluate" in res.stdout and "200" in res.stdout
+
+
+def test_olhs_is_an_exact_latin_hypercube_as_even_as_random_cd(tmp_path):
+    from scipy.stats import qmc
+
+    from lapsim.montecarlo import unit_olhs
+
+    unit = unit_olhs(3, 150, seed=5, cache_dir=tmp_path)
+    assert unit.shape == (150, 3) and np.all((unit >= 0) & (unit < 1))
+    for column in unit.T:                       # one point in every one of the n strata
+        assert np.array_equal(np.sort(np.floor(column * 150).astype(int)), np.arange(150))
+    # far more even than a plain LHS, about as even as scipy's random-cd optimisation at this
+    # small n (better from a few hundred points: module docstring), in milliseconds
+    plain = [qmc.discrepancy(qmc.LatinHypercube(d=3, rng=np.random.default_rng(s)).random(150), method="CD")
+             for s in range(5)]
+    optimized = qmc.LatinHypercube(d=3, optimization="random-cd", rng=np.random.default_rng(5)).random(150)
+    cd = qmc.discrepancy(unit, method="CD")
+    assert cd < 0.4 * np.median(plain)
+    assert cd < 1.5 * qmc.discrepancy(optimized, method="CD")
+    # cached in the folder given, and the cached design is the same design
+    assert len(list(tmp_path.glob("olhs-d3-n150-*.npy"))) == 1
+    assert np.array_equal(unit_olhs(3, 150, seed=5, cache_dir=tmp_path), unit)
+    assert np.array_equal(unit_olhs(3, 150, seed=5, cache_dir="off"), unit)
+    assert not np.array_equal(unit_olhs(3, 150, seed=6, cache_dir="off"), unit)

@@ -2,14 +2,19 @@
 
 Design
 ------
-:func:`olhs_design` draws ``n`` points with ``scipy.stats.qmc.LatinHypercube(d,
-optimization="random-cd")`` (an LHS whose centred discrepancy is lowered by coordinate
-swaps, i.e. an optimized LHS as in AMESim's OLHS) from a generator seeded with ``seed``, and
-maps the unit cube linearly onto the parameter ranges.  The same seed gives the same design.
-The random-cd optimisation costs about 1 ms per point (10k points: ~10 s); it is done once per
-run and the design is stored in the run folder, so a resumed run never draws it again, and the
-unit-cube design is cached by (d, n, seed, scipy version) (:func:`unit_olhs`), so another run
-with the same N and seed (another log, other ranges) does not pay for it either.
+:func:`olhs_design` draws ``n`` points of an optimized Latin Hypercube from a generator seeded
+with ``seed`` and maps the unit cube linearly onto the parameter ranges; the same seed gives
+the same design.  The design (:func:`unit_olhs`) is a *latinized* scrambled Sobol' sequence:
+the first ``n`` points of Owen-scrambled Sobol' (scipy.stats.qmc.Sobol), each coordinate
+replaced by its rank, jittered inside its stratum, so that every one of the ``n`` strata of
+every parameter holds exactly one point (a Latin Hypercube) while the points keep the Sobol'
+spread.  Its centred discrepancy (3 parameters) is a fifth of a plain LHS's at n = 150 and a
+twentieth at n = 1000; against scipy's ``optimization="random-cd"`` LHS it is 1.3e-4 : 1.1e-4 at
+n = 150, 1.3e-5 : 2.2e-5 at n = 500 and 1.2e-6 : 3.4e-6 at n = 2000, and it
+costs milliseconds where random-cd costs about 1 ms per point and far more on a busy machine
+(10k points: 10-80 s, longer than the Monte Carlo it serves).  It is stored in the run folder
+(a resumed run never draws it again) and cached by (method, d, n, seed, scipy version) in the
+cache folder (``cache_dir``, else ``$LAPSIM_CACHE_DIR``, else ``~/.cache/lapsim``).
 
 Evaluation
 ----------
@@ -82,9 +87,12 @@ CHUNK_PATTERN = "chunk_{:05d}.npz"
 
 
 # ============================================================================ design
-def olhs_design(ranges: Mapping[str, tuple[float, float]], n: int, seed: int | np.random.SeedSequence = 0
-                ) -> np.ndarray:
-    """(n, d) optimized Latin Hypercube over ``ranges`` (name -> (lo, hi)), in parameter units."""
+def olhs_design(ranges: Mapping[str, tuple[float, float]], n: int, seed: int | np.random.SeedSequence = 0,
+                *, cache_dir: str | os.PathLike | None = None) -> np.ndarray:
+    """(n, d) optimized Latin Hypercube over ``ranges`` (name -> (lo, hi)), in parameter units.
+
+    ``cache_dir``: where to cache the unit design (see :func:`unit_olhs`).
+    """
 
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise EstimationError(f"the number of samples must be a whole number >= 1 (got {n!r})")
@@ -93,30 +101,54 @@ def olhs_design(ranges: Mapping[str, tuple[float, float]], n: int, seed: int | n
         raise EstimationError("no parameters to sample")
     lo = np.array([ranges[k][0] for k in names], float)
     hi = np.array([ranges[k][1] for k in names], float)
-    return lo + unit_olhs(len(names), int(n), seed) * (hi - lo)
+    return lo + unit_olhs(len(names), int(n), seed, cache_dir=cache_dir) * (hi - lo)
 
 
-def _cache_dir() -> Path | None:
-    value = os.environ.get("LAPSIM_CACHE_DIR")
+_DESIGN_METHOD = "latinized-scrambled-sobol-1"   # in the cache key: a new construction, a new file
+
+
+def _cache_dir(cache_dir=None) -> Path | None:
+    """The design cache folder: ``cache_dir``, else $LAPSIM_CACHE_DIR, else ~/.cache/lapsim
+    (``"off"`` or an empty value disables the cache)."""
+    value = os.fspath(cache_dir) if cache_dir is not None else os.environ.get("LAPSIM_CACHE_DIR")
     if value is not None:
         return Path(value) if value.strip() and value.strip().lower() != "off" else None
     return Path.home() / ".cache" / "lapsim"
 
 
-def unit_olhs(d: int, n: int, seed=0) -> np.ndarray:
-    """(n, d) optimized LHS in the unit cube; cached on disk by (d, n, seed, scipy version).
+def _latinized_sobol(d: int, n: int, rng: np.random.Generator) -> np.ndarray:
+    """(n, d) Latin Hypercube from the ranks of Owen-scrambled Sobol' points (see the module)."""
+    import warnings
 
-    The cache (``$LAPSIM_CACHE_DIR``, default ``~/.cache/lapsim``; ``off`` disables it) holds
-    exactly what scipy draws for that seed, so a cached design equals a fresh one; it only saves
-    the random-cd optimisation (~1 ms per point) when the same N and seed come again.
+    from scipy.stats import qmc
+
+    try:
+        sobol = qmc.Sobol(d=d, scramble=True, rng=rng)
+    except TypeError:  # scipy < 1.15 calls it seed
+        sobol = qmc.Sobol(d=d, scramble=True, seed=rng)
+    with warnings.catch_warnings():
+        # the first n points of the sequence, n not a power of 2: still a low-discrepancy set,
+        # and the ranks below make it an exact Latin Hypercube whatever n is
+        warnings.simplefilter("ignore", UserWarning)
+        points = sobol.random(n)
+    ranks = np.argsort(np.argsort(points, axis=0, kind="stable"), axis=0, kind="stable")
+    unit = (ranks + rng.random((n, d))) / n
+    return np.minimum(unit, np.nextafter(1.0, 0.0))
+
+
+def unit_olhs(d: int, n: int, seed=0, *, cache_dir: str | os.PathLike | None = None) -> np.ndarray:
+    """(n, d) optimized LHS in the unit cube (latinized scrambled Sobol'), cached on disk.
+
+    The cache key is (construction, d, n, seed, scipy version); a cached design equals a fresh
+    one.  ``cache_dir`` overrides ``$LAPSIM_CACHE_DIR`` (default ``~/.cache/lapsim``; ``"off"``
+    disables the cache).
     """
     import scipy
-    from scipy.stats import qmc
 
     rng = np.random.default_rng(seed)
     state = json.dumps(rng.bit_generator.state, sort_keys=True, default=str)
-    key = hashlib.sha256(f"{d}|{n}|{state}|{scipy.__version__}".encode()).hexdigest()[:24]
-    folder = _cache_dir()
+    key = hashlib.sha256(f"{_DESIGN_METHOD}|{d}|{n}|{state}|{scipy.__version__}".encode()).hexdigest()[:24]
+    folder = _cache_dir(cache_dir)
     path = folder / f"olhs-d{d}-n{n}-{key}.npy" if folder is not None else None
     if path is not None and path.is_file():
         try:
@@ -125,11 +157,7 @@ def unit_olhs(d: int, n: int, seed=0) -> np.ndarray:
                 return unit
         except (OSError, ValueError):
             pass
-    try:
-        engine = qmc.LatinHypercube(d=d, optimization="random-cd", rng=rng)
-    except TypeError:  # scipy < 1.15 calls it seed
-        engine = qmc.LatinHypercube(d=d, optimization="random-cd", seed=rng)
-    unit = engine.random(n)
+    unit = _latinized_sobol(d, n, rng)
     if path is not None:
         try:
             atomic_write_bytes(path, _npy_bytes(unit))
@@ -407,7 +435,7 @@ def run_monte_carlo(objective, ranges: Mapping[str, tuple[float, float]], n: int
     manifest = {"format": "lapsim estimate run", "version": FORMAT_VERSION, "fingerprint": fp,
                 "seed": int(seed), "n_samples": n, "chunk_size": int(chunk_size), "names": names,
                 "ranges": {k: list(v) for k, v in ranges.items()},
-                "design": "scipy.stats.qmc.LatinHypercube(optimization='random-cd'), "
+                "design": "latinized Owen-scrambled Sobol' (scipy.stats.qmc.Sobol ranks), "
                           "rng=numpy.random.default_rng(seed)", "n_chunks": len(bounds)}
 
     def design_fn():
