@@ -8,7 +8,7 @@ effect is a new column, a new flag and a new term where the forces are formed:
 
 * ``_grip``: the tyre force available along the path given the lateral force (the friction
   circle ``sqrt(F_max^2 - F_y^2)``; a friction ellipse with separate lateral / braking /
-  traction mu and an exponent, or load-sensitive mu, go here);
+  traction mu and an exponent, or a load-sensitive mu, go here, not written yet);
 * ``_resistance``: ``F_z`` and the resistances at one point and speed;
 * ``_engine``: the full-load force from the powertrain's table (or per gear).
 
@@ -33,31 +33,26 @@ MAX_LAPS = 12           # closed-lap passes stop when periodic, at the latest af
 
 # columns of the per-sample parameter matrix P
 (M, MU, U0, U1, CD, CZ, INV_CA, FBMAX, FSCALE, XSCALE, OFFSET, QCAP, MG, MA, MB, TL_SIGN, TL_FRAC,
- TL_HL, SHIFT_T, GSCALE, WC, WS, REV2_TOP, CAP2_LOW, IFR2, MU_X_BRAKE, MU_X_DRIVE, MU_Y, ELLIPSE_N) = range(29)
-N_PARAMS = 29
+ TL_HL, SHIFT_T, GSCALE, WC, WS, REV2_TOP, CAP2_LOW, IFR2) = range(25)
+N_PARAMS = 25
 
 # flags
-(F_GRADE, F_WIND, F_DOWN, F_CDRAG, F_ROT, F_TL, F_SHIFT, F_PER_GEAR, F_NEWTON, F_ELLIPSE) = range(10)
-N_FLAGS = 10
+(F_GRADE, F_WIND, F_DOWN, F_CDRAG, F_ROT, F_TL, F_SHIFT, F_PER_GEAR, F_NEWTON) = range(9)
+N_FLAGS = 9
 
 
 @njit(cache=True)
-def _grip(p, fz, fy, braking, ellipse):
+def _grip(p, fz, fy, braking):
     """Longitudinal tyre force left when the tyres carry the lateral force ``fy`` (>= 0).
 
-    Friction circle ``sqrt((mu F_z)^2 - F_y^2)``; with the ellipse flag,
-    ``mu_x F_z (1 - (F_y / (mu_y F_z))^n)^(1/n)`` with mu_x for braking or traction.
+    The friction circle ``sqrt((mu F_z)^2 - F_y^2)``.  ``braking`` tells the two uses apart:
+    a friction ellipse (separate mu for lateral, braking and traction, with an exponent) or a
+    load-sensitive mu becomes a flag, its columns of P and a branch here (and the matching
+    condition in ``_corner_limit``).
     """
-    if not ellipse:
-        fmax = p[MU] * fz
-        av2 = fmax * fmax - fy * fy
-        return math.sqrt(av2) if av2 > 0.0 else 0.0
-    fy_max = p[MU_Y] * fz
-    if fy_max <= 0.0 or fy >= fy_max:
-        return 0.0
-    n = p[ELLIPSE_N]
-    mux = p[MU_X_BRAKE] if braking else p[MU_X_DRIVE]
-    return mux * fz * (1.0 - (fy / fy_max) ** n) ** (1.0 / n)
+    fmax = p[MU] * fz
+    av2 = fmax * fmax - fy * fy
+    return math.sqrt(av2) if av2 > 0.0 else 0.0
 
 
 @njit(cache=True)
@@ -182,7 +177,6 @@ def _backward(p, flags, V, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, n, ds, i
     """
     k2 = 2.0 * ds / p[M]
     fbmax = p[FBMAX]
-    ellipse = flags[F_ELLIPSE]
     monotone = not (flags[F_GRADE] or flags[F_WIND])   # then braking only adds speed backwards
     for i in range(i_from, -1, -1):
         j = i + 1
@@ -197,18 +191,18 @@ def _backward(p, flags, V, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, n, ds, i
         # stage 1 at point j, stage 2 at the middle of the step (track terms there: Xh[i])
         fy = MK[j] * q
         fz, fres = _resistance(p, flags, j, q, fy, Z0, FG, CH, SH)
-        fb = min(_grip(p, fz, fy, True, ellipse), fbmax)
+        fb = min(_grip(p, fz, fy, True), fbmax)
         qm = q + 0.5 * k2 * (fb + fres)
         if qm < Q_FLOOR:
             qm = Q_FLOOR
         for _ in range(MIDPOINT_PASSES - 1):
             fy = MKh[i] * qm
             fz, fres = _resistance(p, flags, i, qm, fy, Z0h, FGh, CHh, SHh)
-            fb = min(_grip(p, fz, fy, True, ellipse), fbmax)
+            fb = min(_grip(p, fz, fy, True), fbmax)
             qm = q + 0.5 * k2 * (fb + fres)
         fy = MKh[i] * qm
         fz, fres = _resistance(p, flags, i, qm, fy, Z0h, FGh, CHh, SHh)
-        fb = min(_grip(p, fz, fy, True, ellipse), fbmax)
+        fb = min(_grip(p, fz, fy, True), fbmax)
         qn = q + k2 * (fb + fres)
         if qn < Q_FLOOR:
             qn = Q_FLOOR
@@ -232,7 +226,7 @@ def _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2,
     ft = p[FSCALE] * table
     if flags[F_SHIFT]:
         ft = ft * (1.0 - cf)
-    avail = _grip(p, fz, fy, False, flags[F_ELLIPSE])
+    avail = _grip(p, fz, fy, False)
     fx = ft if ft < avail else avail
     if flags[F_ROT]:
         meff = p[MA] + p[MB] * gr2[gi]
