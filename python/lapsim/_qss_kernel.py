@@ -412,31 +412,33 @@ def lap(p, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed,
     return total
 
 
+@njit(cache=True)
+def _sample(k, P, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
+            times, speed, keep_speed):
+    """:func:`lap` of row k of P into times[k] (and speed[k] if keep_speed), own work arrays."""
+    n = absk.size
+    V = np.empty(n)
+    GP = np.zeros(n if flags[F_SHIFT] else 0, dtype=np.int64)
+    times[k] = lap(P[k], flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed,
+                   v_start2, v_end2, V, GP)
+    if keep_speed:
+        for i in range(n):
+            speed[k, i] = math.sqrt(V[i])
+
+
 @njit(cache=True, parallel=True)
 def batch(P, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
           times, speed, keep_speed):
     """:func:`lap` for every row of P (prange over samples); speed (N, n) filled if keep_speed."""
-    n = absk.size
     for k in prange(P.shape[0]):
-        V = np.empty(n)
-        GP = np.zeros(n if flags[F_SHIFT] else 0, dtype=np.int64)
-        times[k] = lap(P[k], flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed,
-                       v_start2, v_end2, V, GP)
-        if keep_speed:
-            for i in range(n):
-                speed[k, i] = math.sqrt(V[i])
+        _sample(k, P, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
+                times, speed, keep_speed)
 
 
 @njit(cache=True)
 def batch_serial(P, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
                  times, speed, keep_speed):
     """:func:`batch` on one thread (inside worker processes: no threading layer after a fork)."""
-    n = absk.size
     for k in range(P.shape[0]):
-        V = np.empty(n)
-        GP = np.zeros(n if flags[F_SHIFT] else 0, dtype=np.int64)
-        times[k] = lap(P[k], flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed,
-                       v_start2, v_end2, V, GP)
-        if keep_speed:
-            for i in range(n):
-                speed[k, i] = math.sqrt(V[i])
+        _sample(k, P, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
+                times, speed, keep_speed)

@@ -433,7 +433,6 @@ class _Setup:
         self.cdrag = not (isinstance(self.inv_ca, float) and self.inv_ca == 0.0)
         self.fbmax = val("max_brake_force")
         eta = val("driveline_efficiency")
-        self.eta = eta
         radius = val("wheel_radius")
         i_f = val("final_drive_ratio")
         self.radius = radius
@@ -441,7 +440,6 @@ class _Setup:
         ifr = i_f / radius
         ts = val("power_loss.torque_scale") if "power_loss" in on else 1.0
         self.force_scale = eta * ts * ifr            # F_engine = force_scale * G(xi)
-        self.k2 = 2.0 * self.ds / m                  # 2 ds / m
 
         # Engine-force table(s): one per distinct rev limit.
         rev_all = values["rev_limit"] if idx is None else values["rev_limit"][idx]
@@ -507,7 +505,6 @@ class _Setup:
                 h = _heading_of(tr)
                 self.ch = np.cos(h)
                 self.sh = np.sin(h)
-                self.uw_abs = np.abs(uw)
         # Rotating inertia: m_eff = A + B i_g^2.
         self.rot = False
         if "rotating_inertia" in on:
@@ -533,11 +530,6 @@ class _Setup:
             if np.any(np.asarray(st) > 0):
                 self.shift = True
                 self.shift_t = st
-        self.fast = not (self.down or self.cdrag or self.grade_on or self.wind_on)
-        self.plain = self.fast and not (self.rot or self.tl or self.shift)
-        self.r0 = self.u0 * self.mg                  # F_res = r1 q + r0 in the fast case
-        self.r1 = self.cd + self.u1 * self.mg
-        self.fmax2 = (self.mu * self.mg) * (self.mu * self.mg)
 
 
 
