@@ -41,7 +41,7 @@ N_PARAMS = 25
 N_FLAGS = 9
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")   # numba-level inlining: no call or refcounts per step
 def _grip(p, fz, fy, braking):
     """Longitudinal tyre force left when the tyres carry the lateral force ``fy`` (>= 0).
 
@@ -55,7 +55,7 @@ def _grip(p, fz, fy, braking):
     return math.sqrt(av2) if av2 > 0.0 else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")   # numba-level inlining: no call or refcounts per step
 def _resistance(p, flags, i, q, fy, Z0, FG, CH, SH):
     """(F_z, F_res) at point i and speed q: drag, rolling, grade, cornering drag."""
     if flags[F_GRADE]:
@@ -76,7 +76,7 @@ def _resistance(p, flags, i, q, fy, Z0, FG, CH, SH):
     return fz, fres
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")   # numba-level inlining: no call or refcounts per step
 def _engine(p, flags, q, G, S, GEAR, H, HS, band, gr2):
     """(full-load force before force_scale, gear index) at q from the powertrain's tables."""
     x = q * p[XSCALE]
@@ -216,7 +216,7 @@ def _backward(p, flags, V, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, n, ds, i
     return False
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")   # numba-level inlining: no call or refcounts per step
 def _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2, ds):
     """(F_x - F_res, 2 ds / m_eff, gear index) at point i and speed q at full throttle."""
     m = p[M]
