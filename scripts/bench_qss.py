@@ -22,9 +22,9 @@ sys.path.insert(0, str(root / "tests"))
 
 import numpy as np  # noqa: E402
 
-from lapsim.qss import qss_batch  # noqa: E402
-from lapsim.track import EXAMPLE_TRACK, load_track  # noqa: E402
-from lapsim.vehicle import EXAMPLE_VEHICLE, load_vehicle  # noqa: E402
+from lapsim.solvers.qss import qss_batch  # noqa: E402
+from lapsim.model import EXAMPLE_TRACK, load_track  # noqa: E402
+from lapsim.model import EXAMPLE_VEHICLE, load_vehicle  # noqa: E402
 from qss_cases import ALL_EFFECTS, hilly  # noqa: E402
 
 

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from lapsim import powertrain
+from lapsim.model import _powertrain as powertrain
 
 
 def reference_lap(track, car):

@@ -12,8 +12,8 @@ import math
 
 import numpy as np
 
-from lapsim.track import EXAMPLE_TRACK, Track, load_track
-from lapsim.vehicle import EXAMPLE_VEHICLE, load_vehicle
+from lapsim.model import EXAMPLE_TRACK, Track, load_track
+from lapsim.model import EXAMPLE_VEHICLE, load_vehicle
 
 EVERY = 7            # speed trace points kept in the reference
 TRACES = 4           # speed traces kept per batch

@@ -13,8 +13,8 @@ import math
 
 import numpy as np
 
-from lapsim.track import Track
-from lapsim.vehicle import Chassis, Vehicle
+from lapsim.model import Track
+from lapsim.model import Chassis, Vehicle
 
 RPM = math.pi / 30.0
 SHIFT_CASES = ("at", "just under", "well under")

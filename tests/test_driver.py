@@ -99,7 +99,7 @@ def test_both_laps_give_tables_by_time_and_by_distance(track, car, fmu_lap):
 
 
 def test_an_fmu_check_that_disagrees_with_qss_is_an_error(track, car):
-    from lapsim.driver import FmuDisagreementError, checked_fmu_lap
+    from lapsim.solvers.fmu import FmuDisagreementError, checked_fmu_lap
 
     lap = checked_fmu_lap(track, car)                       # agrees: the lap comes back
     assert abs(lap.lap_time - solve_qss(track, car).lap_time) / lap.lap_time <= 0.01

@@ -458,7 +458,7 @@ def test_bench_script_runs(tmp_path):
 def test_olhs_is_an_exact_latin_hypercube_as_even_as_random_cd(tmp_path):
     from scipy.stats import qmc
 
-    from lapsim.montecarlo import unit_olhs
+    from lapsim.calibrate import unit_olhs
 
     unit = unit_olhs(3, 150, seed=5, cache_dir=tmp_path)
     assert unit.shape == (150, 3) and np.all((unit >= 0) & (unit < 1))

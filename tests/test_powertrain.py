@@ -6,9 +6,9 @@ import warnings
 import numpy as np
 import pytest
 
-from lapsim import powertrain as pt
+from lapsim.model import _powertrain as pt
 from lapsim.build import default_fmu_path
-from lapsim.vehicle import Vehicle
+from lapsim.model import Vehicle
 
 RPM = math.pi / 30.0
 

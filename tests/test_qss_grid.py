@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from lapsim.laps import select_lap, track_from_log
-from lapsim.logdata import read_log
-from lapsim.qss import solve_qss
-from lapsim.track import EXAMPLE_TRACK, load_track
-from lapsim.vehicle import EXAMPLE_VEHICLE, load_vehicle
+from lapsim.logs import select_lap, track_from_log
+from lapsim.logs import read_log
+from lapsim.solvers.qss import solve_qss
+from lapsim.model import EXAMPLE_TRACK, load_track
+from lapsim.model import EXAMPLE_VEHICLE, load_vehicle
 
 ROOT = Path(__file__).resolve().parents[1]
 FUJI = ROOT.parent / "shared" / "data" / "aim_sfj_fuji" / "fuji_sfj_lap_1m57_476.csv"

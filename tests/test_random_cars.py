@@ -11,9 +11,9 @@ import pytest
 from random_cars import random_car, random_circuit
 
 from lapsim.build import EXTENDED_MODEL, default_fmu_path
-from lapsim.driver import drive_lap
-from lapsim.fmu import CarFmu
-from lapsim.qss import solve_qss
+from lapsim.solvers.fmu import drive_lap
+from lapsim.solvers.fmu import CarFmu
+from lapsim.solvers.qss import solve_qss
 
 
 @pytest.fixture(scope="module")

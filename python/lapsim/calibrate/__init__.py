@@ -9,6 +9,7 @@ from ._montecarlo import (
     density_estimate,
     lower_boundary,
     olhs_design,
+    unit_olhs,
     run_monte_carlo,
 )
 from ._estimate import (
@@ -58,6 +59,7 @@ __all__ = [
     "resolve_ranges",
     "result_json",
     "run_monte_carlo",
+    "unit_olhs",
     "track_with_log_elevation",
     "tradeoffs",
     "train_test_checks",

@@ -633,7 +633,7 @@ def result_json(cal: Calibration, checks: dict | None = None, *, inputs: Mapping
         "warnings": list(cal.warnings) + list(extra_warnings),
         "monte_carlo": {"samples": int(cal.monte_carlo.samples.shape[0]), "seed": cal.monte_carlo.seed,
                         "chunk_size": cal.monte_carlo.chunk_size,
-                        "design": "latinized Owen-scrambled Sobol' (lapsim.montecarlo.unit_olhs)",
+                        "design": "latinized Owen-scrambled Sobol' (lapsim.calibrate.unit_olhs)",
                         "ranges": {k: list(v) for k, v in cal.ranges.items()},
                         "best_sample": cal.monte_carlo.best(),
                         "best_sample_lap_time_s": float(cal.monte_carlo.lap_time[cal.monte_carlo.best_index])},

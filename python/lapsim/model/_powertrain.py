@@ -37,7 +37,7 @@ __all__ = ["GearRule", "LIMITER_BAND_PARAMETER", "limiter_band", "upshift_speed"
 #: The FMU parameter holding the width of the rev limiter's torque ramp [rad/s].
 LIMITER_BAND_PARAMETER = "rev_limiter_band"
 
-_MODELICA_CAR = Path(__file__).resolve().parents[2] / "modelica" / "LapSim" / "Vehicles" / "PartialCar.mo"
+_MODELICA_CAR = Path(__file__).resolve().parents[3] / "modelica" / "LapSim" / "Vehicles" / "PartialCar.mo"
 
 
 @functools.lru_cache(maxsize=8)

@@ -44,7 +44,7 @@ import pandas as pd
 from lapsim._io import atomic_write_bytes, atomic_write_text
 from lapsim.errors import LapsimError
 from lapsim.units import G0, KMH
-from lapsim.powertrain import full_load_force  # noqa: F401  (the G-G envelope's traction side; re-exported)
+from lapsim.model._powertrain import full_load_force  # noqa: F401  (the G-G envelope's traction side; re-exported)
 
 DPI = 110
 
@@ -296,7 +296,7 @@ def gg_envelope(vehicle, speed: float, n: int = 181) -> tuple[np.ndarray, np.nda
     """The model's G-G envelope at ``speed`` [m/s]: (a_y, a_x_max, a_x_min), all in g.
 
     Friction circle ``F_x^2 + F_y^2 <= (mu F_z)^2`` with ``F_z = m g + 1/2 rho ClA v^2``; the
-    acceleration side is also limited by the full-load force (``lapsim.powertrain.full_load_force``), the
+    acceleration side is also limited by the full-load force (``lapsim.model._powertrain.full_load_force``), the
     braking side by ``max_brake_force``; drag and rolling resistance ``(u0 + u1 v^2) F_z`` pull
     both sides back (they help braking), as in paper Fig. 1.
     """

@@ -2,12 +2,26 @@
 """
 
 from ._runtime import CarFmu, check_fmu_current, fmu_parameters
-from ._driver import accelerate, braking_curve, drive_lap, extended_parameters, select_gear
+from ._driver import (
+    AGREEMENT_TOLERANCE,
+    FmuDisagreementError,
+    StuckLapError,
+    accelerate,
+    braking_curve,
+    checked_fmu_lap,
+    drive_lap,
+    extended_parameters,
+    select_gear,
+)
 
 __all__ = [
+    "AGREEMENT_TOLERANCE",
     "CarFmu",
+    "FmuDisagreementError",
+    "StuckLapError",
     "accelerate",
     "braking_curve",
+    "checked_fmu_lap",
     "check_fmu_current",
     "drive_lap",
     "extended_parameters",

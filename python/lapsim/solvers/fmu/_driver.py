@@ -3,7 +3,7 @@
 The driver is the seed paper's: wide-open throttle until it must brake, braking that
 follows the friction-circle braking curve to reach each apex at its limit speed, and
 upshifts at the vehicle's shift speed or on entering the rev limiter's band (the gear rule
-and the full-load force are ``lapsim.powertrain``'s, the quasi-steady solver's, so the two
+and the full-load force are ``lapsim.model._powertrain``'s, the quasi-steady solver's, so the two
 solvers drive the same lap). Discrete decisions (gear, throttle, brake) live here, outside
 the FMU. A lap that stops making progress, or falls far behind the quasi-steady lap, is
 stopped with an error that says where and why (:class:`StuckLapError`).
@@ -18,10 +18,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from lapsim import powertrain
+from lapsim.model import _powertrain as powertrain
 from lapsim.build import EXTENDED_MODEL, default_fmu_path
 from lapsim.errors import LapsimError
-from lapsim.powertrain import best_gear, select_gear  # noqa: F401  (the driver's gear rule)
+from lapsim.model._powertrain import best_gear, select_gear  # noqa: F401  (the driver's gear rule)
 from lapsim.solvers.fmu._runtime import CarFmu, fmu_parameters
 
 if TYPE_CHECKING:

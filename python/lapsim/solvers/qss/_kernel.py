@@ -2,7 +2,7 @@
 
 One lap is :func:`lap`; :func:`batch` runs the same function over parameter sets with
 ``prange``.  Everything is in ``q = v^2`` on the track's uniform grid (step ``ds``); the
-physics is described in ``lapsim.qss``.  Every effect is a branch on a flag inside the same
+physics is described in ``lapsim.solvers.qss``.  Every effect is a branch on a flag inside the same
 loop, with its per-sample parameters in one row of ``P`` (column indices below), so that a new
 effect is a new column, a new flag and a new term where the forces are formed:
 

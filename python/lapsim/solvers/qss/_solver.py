@@ -36,7 +36,7 @@ Per point ``s_i`` of the track's uniform grid (step ``ds``), everything in ``q =
    Open tracks start from ``v_start`` (default: standing start) and end free (or at ``v_end``).
 5. Lap time ``sum(ds / v_mid)``, ``v_mid`` the mean of consecutive speeds; ``t`` is cumulative.
 
-The full-load force envelope comes from ``lapsim.powertrain`` (the rule the FMU driver uses),
+The full-load force envelope comes from ``lapsim.model._powertrain`` (the rule the FMU driver uses),
 tabulated (memoised per powertrain, LRU) on a uniform grid of ``xi = (v i_f/R)^2`` (8192 nodes, linear interpolation, best gear per node), so
 the loop needs no square root and no search, and per-sample final drive / wheel radius / eta /
 torque scale only rescale it.  Rules: ``w_e = v i_g i_f / R``; a gear over the rev limit gives
@@ -74,7 +74,7 @@ shift_time       ``shift_time_s``: at every upshift in the forward pass the engi
                  goes down where the braking envelope holds the car, so a coast that drops the
                  speed below the shift point does not hunt between two gears.
 
-Kernel: ``lapsim._qss_kernel``, compiled with numba (cached on disk): the corner limits, the
+Kernel: ``lapsim.solvers.qss._kernel``, compiled with numba (cached on disk): the corner limits, the
 braking and the acceleration passes and the lap-time sum, one sample at a time with every
 effect inside; ``qss_batch`` runs the same function over the samples with ``prange`` (numba's
 threads; one thread with ``workers=1``).  The set-up (validation, per-sample values, force
@@ -93,8 +93,8 @@ import numba
 import numpy as np
 import pandas as pd
 
-from lapsim import _qss_kernel as _kernel
-from lapsim import powertrain
+from . import _kernel
+from lapsim.model import _powertrain as powertrain
 from lapsim.errors import LapsimError, TrackError, VehicleError
 from lapsim.model import EFFECT_LIMITS, EFFECT_PARAMETERS  # one table of effects and their bounds
 
