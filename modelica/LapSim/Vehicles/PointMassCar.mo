@@ -3,7 +3,7 @@ model PointMassCar "Point-mass car of the paper: engine table, gearbox, final dr
   extends LapSim.Vehicles.PartialCar;
   LapSim.Components.Engine engine(n_table = 16, speed_table = engine_speed_table,
     torque_table = engine_torque_table, speed_limit = rev_limit, braking_torque = engine_braking_torque,
-    throttle_position = throttle);
+    limiter_band = rev_limiter_band, throttle_position = throttle);
   LapSim.Components.AerodynamicDrag drag(rho = air_density, cd = drag_coefficient, area = frontal_area);
   LapSim.Components.RollingResistance rolling(m = mass, g = gravity, u0 = rolling_resistance_u0, u1 = rolling_resistance_u1);
 equation
