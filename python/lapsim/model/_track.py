@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy import interpolate
+from scipy import interpolate, optimize, sparse
+from scipy.sparse import linalg as sparse_linalg
 
 from lapsim.errors import TrackError
 
@@ -35,7 +36,10 @@ SEGMENT_TYPES = {"straight": 0, "left": 1, "right": -1}   # sign of the curvatur
 WGS84_A = 6378137.0                 # m, semi-major axis
 WGS84_F = 1.0 / 298.257223563       # flattening
 GPS_GAP_TOLERANCE_M = 50.0          # a GPS lap never closes exactly
-GPS_SMOOTHING_M = 0.1               # m RMS: logger positions are already filtered; more cuts corners
+GPS_NODE_STEP_M = 0.5               # m, node spacing of the GPS line smoother (linear pieces)
+GPS_CUTOFF_RANGE_M = (5.0, 400.0)   # m, wavelengths between which the GPS smoothing is chosen
+                                    # (below ~10 node steps linear pieces leave a curvature ripple)
+GPS_OUTLIER_M = 5.0                 # m: a fix this far (and 8 sigma) off the smoothed line is a glitch
 ELEVATION_WINDOW_M = 25.0           # altitude smoothing, so that grade() is not GPS noise
 
 
@@ -262,12 +266,14 @@ def track_from_xy(x, y, *, ds=1.0, smoothing=None, closed=True, gap_tolerance_m=
 def track_from_latlon(lat_deg, lon_deg, altitude_m=None, *, ds=1.0, smoothing=None, name="") -> Track:
     """Closed track from a GPS lap: tangent-plane projection, then :func:`track_from_xy`.
 
-    The lap may overlap its start or stop short of it by up to 50 m. ``smoothing`` defaults to
-    0.1 m RMS (loggers filter their positions already; more smoothing cuts corners). Altitude,
-    if given, has its lap drift removed and is put on the grid and smoothed over ~25 m.
+    The lap may overlap its start or stop short of it by up to 50 m. ``smoothing`` is the RMS
+    distance [m] the line keeps from the points; None (default) chooses it from the data by
+    generalised cross-validation (:func:`fit_closed_line`), so a filtered logger's positions
+    are nearly interpolated and a noisy receiver's are smoothed just enough. Altitude, if
+    given, has its lap drift removed and is put on the grid and smoothed over ~25 m.
     """
     x, y = local_tangent_plane(lat_deg, lon_deg)
-    fit = _fit_line(x, y, ds=ds, smoothing=GPS_SMOOTHING_M if smoothing is None else smoothing,
+    fit = _fit_line(x, y, ds=ds, smoothing="gcv" if smoothing is None else smoothing,
                     closed=True, gap_tolerance_m=GPS_GAP_TOLERANCE_M, name=name)
     elevation = None
     if altitude_m is not None:
@@ -346,7 +352,8 @@ def _fit_line(x, y, *, ds, smoothing, closed, gap_tolerance_m, name) -> dict:
     x = np.asarray(x, dtype=float).reshape(-1)
     y = np.asarray(y, dtype=float).reshape(-1)
     ds = _positive(ds, "ds")
-    rms = 0.0 if smoothing is None else float(smoothing)
+    from_data = isinstance(smoothing, str) and smoothing == "gcv"
+    rms = 0.0 if smoothing is None or from_data else float(smoothing)
     if not (math.isfinite(rms) and rms >= 0):
         raise TrackError(f"track {name!r}: smoothing must be >= 0 m (got {smoothing!r})")
     if x.shape != y.shape:
@@ -377,7 +384,13 @@ def _fit_line(x, y, *, ds, smoothing, closed, gap_tolerance_m, name) -> dict:
         px, py = x[kept], y[kept]
 
     chord = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(px), np.diff(py)))])
-    if rms == 0:
+    line = None
+    if from_data:
+        # the chord of noisy points is only a parameter here; the line's own arc length is the length
+        lx, ly = remove_lap_drift(chord[:-1], px[:-1], py[:-1], chord[-1])
+        line = fit_closed_line(chord[:-1], lx, ly, chord[-1], name=name)
+        curve = line.curve
+    elif rms == 0:
         try:
             tck, _ = interpolate.splprep([px, py], u=chord, k=3, s=0, per=int(closed), quiet=1)
         except (ValueError, TypeError) as exc:
@@ -387,12 +400,19 @@ def _fit_line(x, y, *, ds, smoothing, closed, gap_tolerance_m, name) -> dict:
             return interpolate.splev(u, tck, der=der)
     else:
         curve = _smoothing_curve(chord, px, py, rms, closed)
+    fit = _resample_curve(curve, chord[-1], ds, closed, dense_points=16 * px.size)
+    fit["kept"] = kept
+    fit["line"] = line
+    fit["s_points"] = np.interp(chord[:kept.size], fit["u_dense"], fit["arc_dense"])  # where each kept point lies
+    return fit
 
-    # Arc length as a function of the spline parameter, on a dense grid (trapezoidal rule).
-    dense = np.linspace(0.0, chord[-1], max(16 * px.size, int(8 * chord[-1] / ds), 4000))
+
+def _resample_curve(curve, u_end, ds, closed, *, dense_points=0) -> dict:
+    """Grid s every ~ds metres of arc length along curve(u), 0 <= u <= u_end, with its curvature."""
+    dense = np.linspace(0.0, u_end, max(dense_points, int(8 * u_end / ds), 4000))
     dx, dy = curve(dense, 1)
-    arc = np.concatenate([[0.0], np.cumsum(0.5 * (np.hypot(dx[1:], dy[1:]) + np.hypot(dx[:-1], dy[:-1]))
-                                           * np.diff(dense))])
+    speed = np.hypot(dx, dy)
+    arc = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(dense))])
     length = float(arc[-1])
     n = max(2, round(length / ds))
     s = np.arange(n) * (length / n) if closed else np.linspace(0.0, length, n + 1)
@@ -401,9 +421,8 @@ def _fit_line(x, y, *, ds, smoothing, closed, gap_tolerance_m, name) -> dict:
     d1x, d1y = curve(u, 1)
     d2x, d2y = curve(u, 2)
     curvature = (d1x * d2y - d1y * d2x) / np.hypot(d1x, d1y) ** 3
-    s_points = np.interp(chord[:kept.size], dense, arc)  # where each kept input point lies
     return {"s": s, "x": np.asarray(gx), "y": np.asarray(gy), "curvature": curvature,
-            "length": length, "kept": kept, "s_points": s_points}
+            "length": length, "u": u, "u_dense": dense, "arc_dense": arc}
 
 
 def _smoothing_curve(chord, px, py, rms, closed):
@@ -444,6 +463,227 @@ def _smoothing_curve(chord, px, py, rms, closed):
         return values[:, 0], values[:, 1]
 
     return curve
+
+
+# --------------------------------------------------------------------------- noisy GPS lines
+
+
+@dataclass(frozen=True, eq=False)
+class ClosedLineFit:
+    """A closed line x(u), y(u) smoothed from noisy points, with what the data said about the noise.
+
+    ``u`` is any parameter that grows along the lap and wraps at ``period`` (for a logged lap the
+    distance from integrated speed, so several laps fall on one axis).  ``noise_m`` is the
+    estimated position noise per axis (residual RMS corrected for the fit's degrees of freedom),
+    ``cutoff_m`` the wavelength at which the smoother passes half of a feature (shorter wiggles
+    are taken for noise), ``outliers`` the number of points dropped as glitches and
+    ``largest_outlier_m`` how far the worst of them was from the line.
+    """
+
+    period: float
+    nodes_x: np.ndarray
+    nodes_y: np.ndarray
+    noise_m: float
+    cutoff_m: float
+    points: int
+    outliers: int
+    largest_outlier_m: float
+    chosen_by: str            # "gcv" or "rms"
+    residual_rms_m: float     # RMS distance of the kept points from the line
+
+    def curve(self, u, der: int = 0):
+        """x, y (or their ``der``-th derivatives by u) at parameter u: periodic cubic through the nodes."""
+        spline = self._spline()
+        values = spline(np.mod(np.asarray(u, dtype=float), self.period), der)
+        return values[..., 0], values[..., 1]
+
+    def _spline(self):
+        cached = self.__dict__.get("_cached_spline")
+        if cached is None:
+            n = self.nodes_x.size
+            knots = np.arange(n + 1) * (self.period / n)
+            values = np.column_stack([np.append(self.nodes_x, self.nodes_x[0]),
+                                      np.append(self.nodes_y, self.nodes_y[0])])
+            cached = interpolate.CubicSpline(knots, values, bc_type="periodic")
+            object.__setattr__(self, "_cached_spline", cached)
+        return cached
+
+
+def _interpolation_matrix(u, n, h):
+    """Sparse matrix that interpolates n periodic nodes h apart linearly at parameters u."""
+    pos = np.mod(u, n * h) / h
+    left = np.floor(pos).astype(int) % n
+    frac = pos - np.floor(pos)
+    rows = np.arange(u.size)
+    return sparse.csr_matrix((np.concatenate([1.0 - frac, frac]),
+                              (np.concatenate([rows, rows]), np.concatenate([left, (left + 1) % n]))),
+                             shape=(u.size, n))
+
+
+class _PeriodicSmoother:
+    """Penalised least squares on a periodic grid of nodes (Eilers' P-spline with linear pieces).
+
+    Minimises sum |p_i - B f|^2 + lam sum (second difference of f)^2: the discrete form of a
+    cubic smoothing spline, solved as one sparse banded system per lam, so that lam can be
+    chosen by generalised cross-validation over thousands of points in well under a second
+    (scipy's make_smoothing_spline needs tens of seconds for its own GCV at this size).
+    """
+
+    def __init__(self, u, xy, period, node_step):
+        n = max(16, int(round(period / node_step)))
+        self.n, self.h, self.period = n, period / n, period
+        self.B = _interpolation_matrix(u, n, self.h)
+        self.xy = xy
+        self.BtB = (self.B.T @ self.B).tocsc()
+        self.Bty = self.B.T @ xy
+        second = (sparse.diags([1.0, -2.0, 1.0], [-1, 0, 1], shape=(n, n), format="lil"))
+        second[0, n - 1] = 1.0
+        second[n - 1, 0] = 1.0
+        second = second.tocsr()
+        self.P = (second.T @ second).tocsc()
+        self.density = u.size / n          # points per node
+        self._probes = np.random.default_rng(0).choice([-1.0, 1.0], size=(n, 24))
+
+    def lam_for_cutoff(self, cutoff_m):
+        """lam whose half-power wavelength is cutoff_m: H = 1/(1 + lam/density (w h)^4) = 1/2."""
+        return self.density * (cutoff_m / (2.0 * math.pi * self.h)) ** 4
+
+    def cutoff_for_lam(self, lam):
+        return 2.0 * math.pi * self.h * (lam / self.density) ** 0.25
+
+    def fit(self, lam):
+        lu = sparse_linalg.splu((self.BtB + lam * self.P).tocsc())
+        nodes = lu.solve(np.asarray(self.Bty))
+        residual = self.xy - self.B @ nodes
+        return nodes, residual, lu
+
+    def trace(self, lu):
+        """Hutchinson estimate of trace(hat matrix) = trace((B'B + lam P)^-1 B'B)."""
+        z = self._probes
+        return float(np.mean(np.sum(z * lu.solve(np.asarray(self.BtB @ z)), axis=0)))
+
+    def gcv(self, lam):
+        nodes, residual, lu = self.fit(lam)
+        m = residual.size                 # scalar observations (both axes)
+        df = 2.0 * self.trace(lu)
+        return m * float(np.sum(residual ** 2)) / max(m - df, 1.0) ** 2, nodes, residual, df
+
+
+def fit_closed_line(u, x, y, period, *, rms_m=None, node_step=GPS_NODE_STEP_M, name="") -> ClosedLineFit:
+    """Smooth a closed line through noisy points, choosing the smoothing from the data.
+
+    Parameters
+    ----------
+    u : array_like
+        Parameter of each point along the lap [m], e.g. lap distance from integrated speed;
+        values wrap at ``period`` so several laps may be stacked.
+    x, y : array_like
+        Positions [m] (east, north).
+    period : float
+        Lap length in the units of u [m].
+    rms_m : float, optional
+        Override: the RMS distance [m] the line keeps from the points.  None chooses the
+        smoothing by generalised cross-validation, which estimates the noise from the data.
+    node_step : float
+        Node spacing of the smoother [m].
+    name : str
+        Track name for error messages.
+
+    Returns
+    -------
+    ClosedLineFit
+
+    Notes
+    -----
+    Points more than ``GPS_OUTLIER_M`` and 8 noise sigmas off the first fit are dropped as
+    glitches (a receiver jump) and the fit is repeated; TrackError when more than 2 % of the
+    points are such glitches, since the line would then be the glitches' average.
+    """
+    u = np.asarray(u, dtype=float).reshape(-1)
+    xy = np.column_stack([np.asarray(x, dtype=float).reshape(-1), np.asarray(y, dtype=float).reshape(-1)])
+    period = _positive(period, "period")
+    if not (u.size == xy.shape[0] and np.all(np.isfinite(u)) and np.all(np.isfinite(xy))):
+        raise TrackError(f"track {name!r}: u, x, y must be finite and of the same length")
+    if u.size < 16:
+        raise TrackError(f"track {name!r}: needs at least 16 GPS points (got {u.size})")
+    keep = np.ones(u.size, dtype=bool)
+    outlier_distance = 0.0
+    for _ in range(3):
+        smoother = _PeriodicSmoother(u[keep], xy[keep], period, node_step)
+        nodes, residual, lam, chosen, df = _choose_smoothing(smoother, rms_m)
+        m = residual.size
+        noise = math.sqrt(float(np.sum(residual ** 2)) / max(m - df, 1.0))
+        # robust scale: a glitch must not inflate the sigma it is judged by
+        robust = 1.4826 * float(np.median(np.abs(residual)))
+        off = np.hypot(*(xy - _interpolation_matrix(u, smoother.n, smoother.h) @ nodes).T)
+        bad = off > max(GPS_OUTLIER_M, 8.0 * robust)
+        if not np.any(bad & keep) and np.array_equal(~bad, keep):
+            break
+        if bad.sum() > 0.02 * u.size:
+            raise TrackError(f"track {name!r}: {int(bad.sum())} of {u.size} GPS points lie more than "
+                             f"{max(GPS_OUTLIER_M, 8.0 * robust):.1f} m off the smoothed line (up to "
+                             f"{off.max():.0f} m): the GPS jumps too often for a circuit; pass --track")
+        keep = ~bad
+        outlier_distance = float(off[bad].max()) if bad.any() else 0.0
+    residual_rms = float(np.sqrt(np.mean(np.sum(residual ** 2, axis=1))))
+    return ClosedLineFit(period, nodes[:, 0].copy(), nodes[:, 1].copy(), noise, smoother.cutoff_for_lam(lam),
+                         int(keep.sum()), int((~keep).sum()), outlier_distance, chosen, residual_rms)
+
+
+def remove_lap_drift(u, x, y, period, *, window_m=15.0):
+    """Spread the mismatch between a single lap's end and its start linearly over the lap.
+
+    A GPS fix wanders by decimetres over a lap, so the line where the lap ends is not quite
+    where it began; left in, the mismatch is a kink at the start line that the closed spline
+    turns into a curvature spike.  The points within ``window_m`` either side of the start
+    (the tail of the lap moved to negative u) are fitted by one cubic in u plus a step for the
+    tail: the step is the mismatch, and ``step * u / period`` is added to every point (u
+    ascending, 0 <= u < period).  A lap that closes exactly is returned unchanged.
+    """
+    u, x, y = (np.asarray(a, dtype=float) for a in (u, x, y))
+    head, tail = u <= u[0] + window_m, u >= period - window_m
+    if head.sum() < 3 or tail.sum() < 3 or np.any(head & tail):
+        return x, y
+    w = np.concatenate([u[head], u[tail] - period])
+    design = np.column_stack([np.ones_like(w), w, w ** 2, w ** 3,
+                              np.concatenate([np.zeros(head.sum()), np.ones(tail.sum())])])
+    if design.shape[0] <= design.shape[1]:
+        return x, y
+    steps = [np.linalg.lstsq(design, np.concatenate([v[head], v[tail]]), rcond=None)[0][-1] for v in (x, y)]
+    fraction = u / period
+    return x - steps[0] * fraction, y - steps[1] * fraction
+
+
+def _choose_smoothing(smoother, rms_m):
+    """(nodes, residual, lam, how, degrees of freedom) by GCV, or to a requested RMS distance."""
+    lo, hi = (math.log(c) for c in GPS_CUTOFF_RANGE_M)
+    if rms_m is None:
+        grid = np.linspace(lo, hi, 13)
+        scores = [smoother.gcv(smoother.lam_for_cutoff(math.exp(g)))[0] for g in grid]
+        k = int(np.argmin(scores))
+        a, b = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+        best = optimize.minimize_scalar(lambda g: smoother.gcv(smoother.lam_for_cutoff(math.exp(g)))[0],
+                                        bounds=(a, b), method="bounded", options={"xatol": 0.01})
+        lam = smoother.lam_for_cutoff(math.exp(best.x))
+        _, nodes, residual, df = smoother.gcv(lam)
+        return nodes, residual, lam, "gcv", df
+    rms = float(rms_m)
+    if not (math.isfinite(rms) and rms > 0):
+        raise TrackError(f"GPS smoothing must be > 0 m RMS (got {rms_m!r})")
+
+    def distance(g):
+        _, residual, _ = smoother.fit(smoother.lam_for_cutoff(math.exp(g)))
+        return float(np.sqrt(np.mean(np.sum(residual ** 2, axis=1))))
+
+    if distance(lo) >= rms:
+        g = lo
+    elif distance(hi) <= rms:
+        g = hi
+    else:
+        g = optimize.brentq(lambda g: distance(g) - rms, lo, hi, xtol=1e-3)
+    lam = smoother.lam_for_cutoff(math.exp(g))
+    _, nodes, residual, df = smoother.gcv(lam)
+    return nodes, residual, lam, "rms", df
 
 
 def _drop_lap_overlap(x, y, kept, spacing, tolerance):
