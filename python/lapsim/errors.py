@@ -31,3 +31,7 @@ class FmuError(LapsimError):
 
 class EstimationError(LapsimError):
     """A calibration request cannot be carried out (bad ranges, no data...)."""
+
+
+class LapsimWarning(UserWarning):
+    """A result was produced but is doubtful; the message names the number and the fix."""

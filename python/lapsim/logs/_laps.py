@@ -38,7 +38,7 @@ import numpy as np
 import pandas as pd
 
 from lapsim.errors import LogError
-from lapsim.model import Track, track_from_latlon
+from lapsim.model import Track
 
 if TYPE_CHECKING:  # pragma: no cover
     from lapsim.logs._read import Log
@@ -124,9 +124,12 @@ class Lap:
     data: pd.DataFrame
     source: str = ""
     warnings: list[str] = field(default_factory=list)
-    distance_scale: float = 1.0              # factor applied to the integrated speed
+    distance_scale: float = 1.0              # factor applied to the integrated speed (and speed)
     integrated_distance: float | None = None  # m, trapezoid of speed, before scaling
-    gps_path_length: float | None = None     # m, None when the GPS track is missing or bad
+    gps_path_length: float | None = None     # m, length of the smoothed GPS line; None without GPS
+    distance_source: str = "speed"           # "speed", "speed scaled to GPS" or "gps"
+    gps_noise_m: float | None = None         # m per axis, estimated GPS position noise
+    session: Any = field(default=None, repr=False, compare=False)  # the laps split with this one
 
     @property
     def length(self) -> float:
@@ -245,7 +248,9 @@ def split_laps(log: "Log", *, start_finish=None, gate_width_m: float = 40.0,
             if a >= t0 - tol and b <= t1 + tol:
                 bounds.append((k + 1, a, b))
         if bounds:
-            return [_make_lap(log, num, a, b) for num, a, b in bounds]
+            laps = [_make_lap(log, num, a, b) for num, a, b in bounds]
+            _attach_session(laps)
+            return laps
         if markers:
             notes.append(f"beacon markers {', '.join(f'{m:.3f}' for m in markers)} s do not bracket "
                          f"a lap inside the data ({t0:.3f}..{t1:.3f} s); used the GPS start/finish line")
@@ -259,6 +264,7 @@ def split_laps(log: "Log", *, start_finish=None, gate_width_m: float = 40.0,
     laps = [_make_lap(log, i + 1, a, b) for i, (a, b) in enumerate(zip(crossings[:-1], crossings[1:]))]
     for lap in laps:
         lap.warnings[:0] = notes
+    _attach_session(laps)
     return laps
 
 
@@ -322,6 +328,7 @@ def _make_lap(log: "Log", number: int, ta: float, tb: float) -> Lap:
     path, why = _gps_path(data)
     integrated = None
     scale = 1.0
+    source = "speed"
     if "speed" in data:
         v = data["speed"].to_numpy(float)
         if not np.isfinite(v).all():
@@ -337,21 +344,18 @@ def _make_lap(log: "Log", number: int, ta: float, tb: float) -> Lap:
             else:
                 raise LogError(f"{_name(log.source)}: lap {number} has no valid speed samples and no GPS path")
         if v is not None:
+            # integrated speed is the lap distance; the GPS only checks it, after smoothing, in
+            # split_laps (a raw GPS path is always longer than the lap by its noise)
             steps = 0.5 * (v[1:] + v[:-1]) * np.diff(rel)
             dist = np.concatenate([[0.0], np.cumsum(steps)])
             integrated = float(dist[-1])
-            if path is not None and integrated > 0 and path[-1] > 0:
-                scale = float(path[-1] / integrated)
-                dist = dist * scale
-                if abs(scale - 1.0) > DISTANCE_MISMATCH_WARN:
-                    warnings.append(f"lap {number}: integrated speed gives {integrated:.1f} m, the GPS path "
-                                    f"{path[-1]:.1f} m; distance scaled by {scale:.4f}")
-            elif path is None:
-                warnings.append(f"lap {number}: distance from speed only ({why})")
+            source = "speed"
         else:
             dist = path
+            source = "gps"
     elif path is not None:
         dist = path
+        source = "gps"
         warnings.append(f"lap {number}: no speed channel; distance is the GPS path length")
     else:
         log.require("speed")  # names the reason when the speed column was rejected (unit...)
@@ -360,7 +364,7 @@ def _make_lap(log: "Log", number: int, ta: float, tb: float) -> Lap:
     data.insert(1, "distance", dist)
     return Lap(number=int(number), t_start=float(ta), t_end=float(tb), lap_time=float(tb - ta), data=data,
                source=log.source, warnings=warnings, distance_scale=scale, integrated_distance=integrated,
-               gps_path_length=None if path is None else float(path[-1]))
+               distance_source=source)
 
 
 # ----------------------------------------------------------------------------- distance grid
@@ -421,30 +425,40 @@ def _smooth_circular(values: np.ndarray, window: int) -> np.ndarray:
 
 
 def track_from_log(lap: Lap, ds: float = 1.0, *, name: str | None = None,
-                   smoothing_m: float = 15.0, gps_smoothing_m: float | None = None) -> "Track":
-    """A Track of the lap's path.
+                   smoothing_m: float = 15.0, gps_smoothing_m: float | None = None,
+                   laps: list[Lap] | None = None) -> "Track":
+    """The circuit of a logged lap (see the module docstring, "Circuit").
 
-    With GPS (every sample of the lap has a fix): ``lapsim.model._track.track_from_latlon`` of the lap's
-    latitude/longitude (and altitude when logged).  Without GPS: curvature = lat_acc / speed^2
-    (zero below 5 m/s, moving average over ``smoothing_m``) on a uniform grid of the lap
-    length, elevation from altitude if logged, via ``lapsim.model._track.Track``.
-    ``gps_smoothing_m`` is the spline's RMS distance from the GPS points (None: the track
-    module's default); set it near the receiver's noise level, since a line that follows the
-    noise has curvature spikes that slow every corner of the simulation.
+    Parameters
+    ----------
+    lap : Lap
+        The lap whose altitude gives the elevation, and whose session (the laps split with
+        it, unless ``laps`` is given) gives the line.
+    ds : float
+        Grid step [m].
+    name : str, optional
+        Track name (default: file stem and lap number).
+    smoothing_m : float
+        Without GPS only: moving average of lat_acc / speed^2 [m].
+    gps_smoothing_m : float, optional
+        Override of the data-chosen GPS smoothing: the RMS distance [m] of the line from the fixes.
+    laps : list of Lap, optional
+        The laps to build the line from (default: every lap of the session with GPS).
+
+    Raises
+    ------
+    LogError, TrackError
+        No channel to build a circuit from, or GPS too noisy / too jumpy for one.
     """
     src = _name(lap.source)
     ds = _check_ds(ds, src)
     track_name = name if name is not None else f"{Path(lap.source).stem or 'log'} lap {lap.number}"
+    session = _Session(list(laps)) if laps is not None else (lap.session or _Session([lap]))
+    if not any(other is lap for other in session.laps):
+        session = _Session(session.laps + [lap])
+    if session.gps_laps():
+        return _track_from_gps(session, lap, ds, track_name, gps_smoothing_m)
     data = lap.data
-    has_gps = ("latitude" in data and "longitude" in data
-               and np.isfinite(data["latitude"].to_numpy(float)).all()
-               and np.isfinite(data["longitude"].to_numpy(float)).all())
-    if has_gps:
-        altitude = None
-        if "altitude" in data and np.isfinite(data["altitude"].to_numpy(float)).all():
-            altitude = data["altitude"].to_numpy(float)
-        return track_from_latlon(data["latitude"].to_numpy(float), data["longitude"].to_numpy(float),
-                                 altitude, ds=ds, smoothing=gps_smoothing_m, name=track_name)
     missing = [c for c in ("speed", "lat_acc") if c not in data]
     if missing:
         present = ", ".join(c for c in data.columns)
@@ -465,9 +479,271 @@ def track_from_log(lap: Lap, ds: float = 1.0, *, name: str | None = None,
     with np.errstate(divide="ignore", invalid="ignore"):
         kappa = np.where(v > 5.0, ay / np.maximum(v, 5.0) ** 2, 0.0)
     kappa = _smooth_circular(kappa, int(round(smoothing_m / step)) | 1)
+    heading_change = float(np.sum(kappa) * step)
+    _warn(lap, f"lap {lap.number}: no usable GPS position in the log; the circuit is lat_acc / speed^2 "
+               f"alone, whose heading turns {math.degrees(heading_change):.0f} deg over the lap instead of "
+               f"+-360 (accelerometer bias and banking are not corrected): give the circuit with --track")
     elevation = None
     if "altitude" in data:
         z = interp_column(s, d[keep], data["altitude"].to_numpy(float)[keep])
         if np.isfinite(z).all():
             elevation = z
     return Track(track_name, s, kappa, elevation)
+
+
+# ----------------------------------------------------------------------------- GPS circuit
+#: |smoothed GPS length / integrated speed - 1| within which the integrated speed is kept as it is
+DISTANCE_AGREE = 0.005
+#: a larger mismatch is corrected as a wheel-speed scale error only when it is this constant
+#: (spread of the per-lap ratios, and bend of GPS distance against speed distance along the lap)
+SCALE_CONSISTENCY = 0.004
+#: GPS position noise [m per axis] above which a circuit is doubtful / meaningless
+GPS_NOISE_WARN_M = 2.0
+GPS_NOISE_ERROR_M = 5.0
+#: below this speed [m/s] lat_acc / v^2 and yaw rate / v carry no curvature information
+INERTIAL_MIN_SPEED = 8.0
+#: lat_acc / v^2 must be this close (as a factor) to the GPS curvature to be fused with it
+INERTIAL_AGREE = (0.8, 1.25)
+#: implied lateral acceleration [g] that no car on a circuit reaches: a curvature glitch
+IMPLAUSIBLE_LATERAL_G = 4.0
+#: fraction of a lap's rows that must have a GPS fix for the lap to shape the line
+MIN_GPS_FRACTION = 0.8
+
+
+def _warn(lap: Lap, message: str) -> None:
+    """Record a warning on the lap and raise it as a LapsimWarning (the CLI prints it on stderr)."""
+    import warnings
+
+    from lapsim.errors import LapsimWarning
+
+    if message not in lap.warnings:
+        lap.warnings.append(message)
+    warnings.warn(message, LapsimWarning, stacklevel=3)
+
+
+class _Session:
+    """The laps split from one log, with their GPS line fitted once per smoothing choice."""
+
+    def __init__(self, laps: list[Lap]):
+        self.laps = laps
+        self._lines: dict = {}
+        self._gps: list | None = None
+
+    def gps_laps(self) -> list[tuple[Lap, np.ndarray, np.ndarray, np.ndarray]]:
+        """(lap, lap fraction, latitude, longitude) of every fix of the laps with enough GPS."""
+        if self._gps is None:
+            self._gps = []
+            for lap in self.laps:
+                data = lap.data
+                if "latitude" not in data or "longitude" not in data or lap.length <= 0:
+                    continue
+                lat = data["latitude"].to_numpy(float)
+                lon = data["longitude"].to_numpy(float)
+                fix = np.isfinite(lat) & np.isfinite(lon)
+                if fix.mean() < MIN_GPS_FRACTION:
+                    continue
+                # a logger that samples GPS slower than its other channels repeats the last fix
+                fresh = fix & np.concatenate([[True], (np.diff(lat) != 0) | (np.diff(lon) != 0)])
+                fraction = data["distance"].to_numpy(float) / lap.length
+                self._gps.append((lap, fraction[fresh], lat[fresh], lon[fresh]))
+        return self._gps
+
+    @property
+    def period(self) -> float:
+        """Reference lap length for the line's parameter: median of the laps' distances [m]."""
+        return float(np.median([entry[0].length for entry in self.gps_laps()]))
+
+    def origin(self) -> tuple[float, float]:
+        _, _, lat, lon = self.gps_laps()[0]
+        return float(lat[0]), float(lon[0])
+
+    def line(self, rms_m: float | None = None):
+        """ClosedLineFit of every GPS fix, parameterised by lap distance (cached)."""
+        if rms_m not in self._lines:
+            from lapsim.model._track import fit_closed_line, local_tangent_plane, remove_lap_drift
+
+            entries = self.gps_laps()
+            lat0, lon0 = self.origin()
+            period = self.period
+            us, xs, ys = [], [], []
+            for _, fraction, lat, lon in entries:
+                x, y = local_tangent_plane(lat, lon, lat0, lon0)
+                u = np.clip(fraction, 0.0, 1.0 - 1e-9) * period
+                if len(entries) == 1:  # laps back to back join up; a lap on its own needs closing
+                    x, y = remove_lap_drift(u, x, y, period)
+                us.append(u)
+                xs.append(x)
+                ys.append(y)
+            name = _name(self.laps[0].source)
+            self._lines[rms_m] = fit_closed_line(np.concatenate(us), np.concatenate(xs), np.concatenate(ys),
+                                                 period, rms_m=rms_m, name=name)
+        return self._lines[rms_m]
+
+
+def _attach_session(laps: list[Lap]) -> None:
+    """Link the laps to their session and check their distances against the smoothed GPS line."""
+    session = _Session(laps)
+    for lap in laps:
+        lap.session = session
+    speed_laps = [lap for lap in laps if lap.distance_source == "speed" and lap.integrated_distance]
+    entries = session.gps_laps()
+    if not speed_laps or not entries:
+        return
+    from lapsim.errors import TrackError
+    from lapsim.model._track import track_from_line
+
+    try:
+        line = session.line()
+        _, table = track_from_line(line, 2.0)
+    except TrackError as exc:
+        for lap in speed_laps:
+            lap.warnings.append(f"lap {lap.number}: distance from integrated speed, not checked against "
+                                f"the GPS ({exc})")
+        return
+    gps_length = float(table["arc_dense"][-1])
+    ratios = np.array([gps_length / lap.integrated_distance for lap in speed_laps])
+    ratio = float(np.median(ratios))
+    # a wheel-speed scale error stretches every lap, and every part of a lap, by one factor
+    stretch = table["arc_dense"] - table["u_dense"] * gps_length / session.period
+    bend = float(np.ptp(stretch)) / gps_length
+    spread = float(np.ptp(ratios))
+    consistent = (bend < SCALE_CONSISTENCY and spread < SCALE_CONSISTENCY
+                  and line.noise_m < GPS_NOISE_WARN_M)
+    for lap, lap_ratio in zip(speed_laps, ratios):
+        lap.gps_path_length = gps_length
+        lap.gps_noise_m = line.noise_m
+        if abs(lap_ratio - 1.0) <= DISTANCE_AGREE:
+            continue
+        if consistent:
+            lap.data["distance"] *= ratio
+            lap.data["speed"] *= ratio
+            lap.distance_scale = ratio
+            lap.distance_source = "speed scaled to GPS"
+            lap.warnings.append(
+                f"lap {lap.number}: integrated speed gives {lap.integrated_distance:.1f} m, the smoothed GPS "
+                f"line {gps_length:.1f} m (by the same factor on every lap and along the lap): speed and "
+                f"distance scaled by {ratio:.4f} as a wheel-speed scale error")
+        else:
+            lap.warnings.append(
+                f"lap {lap.number}: integrated speed gives {lap.integrated_distance:.1f} m, the smoothed GPS "
+                f"line {gps_length:.1f} m ({100 * (lap_ratio - 1):+.1f} %), not by one constant factor "
+                f"(laps differ by {100 * spread:.1f} %, along the lap by {100 * bend:.1f} %); distance "
+                f"kept from speed: check the speed channel and the GPS")
+
+
+def _inertial_curvature(session: _Session, table, s: np.ndarray):
+    """lat_acc / v^2 (and yaw rate / v) of every lap, smoothed on the grid s, with its noise density.
+
+    Every sample is weighted by the inverse variance of its curvature (sensor noise / v^2 or
+    / v, so slow corners count less per sample); the samples of all laps are smoothed
+    together by a weighted periodic spline whose smoothing GCV chooses.  Returns (curvature
+    on s, or None without any inertial channel; noise spectral density per grid cell, NaN
+    where no sample fell; the channels used).
+    """
+    from lapsim.model._track import smooth_closed_samples
+
+    h = float(s[1] - s[0])
+    length = h * s.size
+    arcs, kappas, weights = [], [], []
+    channels = set()
+    for lap, _, _, _ in session.gps_laps():
+        data = lap.data
+        if "speed" not in data:
+            continue
+        v = data["speed"].to_numpy(float)
+        u = np.clip(data["distance"].to_numpy(float) / lap.length, 0.0, 1.0 - 1e-9) * session.period
+        arc = np.interp(u, table["u_dense"], table["arc_dense"])
+        moving = np.isfinite(v) & (v > INERTIAL_MIN_SPEED)
+        for channel, power in (("lat_acc", 2), ("yaw_rate", 1)):
+            if channel not in data:
+                continue
+            signal = data[channel].to_numpy(float)
+            ok = moving & np.isfinite(signal)
+            if ok.sum() < 10:
+                continue
+            # white-noise level from the second differences (the signal's own are far smaller)
+            second = np.diff(signal[np.isfinite(signal)], 2)
+            sigma = max(1.4826 * float(np.median(np.abs(second))) / math.sqrt(6.0), 1e-3)
+            arcs.append(arc[ok])
+            kappas.append(signal[ok] / v[ok] ** power)
+            weights.append(v[ok] ** (2 * power) / sigma ** 2)   # 1 / variance of each sample's curvature
+            channels.add(channel)
+    if not channels:
+        return None, None, []
+    arc, kappa, weight = (np.concatenate(x) for x in (arcs, kappas, weights))
+    nodes, _ = smooth_closed_samples(arc, kappa, weight, length)
+    node_s = np.arange(nodes.size) * (length / nodes.size)
+    smoothed = np.interp(s, node_s, nodes, period=length)
+    cell_weight = np.bincount(np.rint(arc / h).astype(int) % s.size, weight, s.size)
+    with np.errstate(divide="ignore"):
+        psd_cells = np.where(cell_weight > 0, h / cell_weight, np.nan)
+    return smoothed, psd_cells, sorted(channels)
+
+
+def _lowpass(values: np.ndarray, h: float, wavelength: float) -> np.ndarray:
+    w = 2.0 * np.pi * np.fft.rfftfreq(values.size, h)
+    return np.fft.irfft(np.fft.rfft(values) / (1.0 + (w * wavelength / (2 * np.pi)) ** 4), n=values.size)
+
+
+def _track_from_gps(session: _Session, lap: Lap, ds: float, track_name: str, rms_m: float | None) -> "Track":
+    from lapsim.errors import TrackError
+    from lapsim.model._track import Track, elevation_profile, fuse_curvature, track_from_line
+
+    src = _name(lap.source)
+    line = session.line(rms_m)
+    if line.noise_m > GPS_NOISE_ERROR_M:
+        raise TrackError(f"{src}: GPS positions scatter {line.noise_m:.1f} m per axis around the smoothed line "
+                         f"(a usable receiver: under {GPS_NOISE_WARN_M:.0f} m): no circuit from this GPS; "
+                         f"give the circuit with --track")
+    if line.noise_m > GPS_NOISE_WARN_M:
+        _warn(lap, f"lap {lap.number}: GPS position noise {line.noise_m:.1f} m per axis (usually under "
+                   f"{GPS_NOISE_WARN_M:.0f} m): apexes of the circuit are doubtful; prefer --track")
+    if line.outliers:
+        _warn(lap, f"lap {lap.number}: {line.outliers} GPS fixes up to {line.largest_outlier_m:.0f} m off the "
+                   f"line dropped as receiver jumps; check the GPS antenna/fix if this is frequent")
+    line_track, table = track_from_line(line, ds, name=track_name)
+    s, k_line = line_track.s, line_track.curvature
+    curvature = k_line
+    k_in, psd_cells, channels = _inertial_curvature(session, table, s)
+    if channels:
+        low_line, low_in = _lowpass(k_line, line_track.ds, 60.0), _lowpass(k_in, line_track.ds, 60.0)
+        agreement = float(np.sum(low_line * low_in) / max(np.sum(low_line ** 2), 1e-30))
+        what = " and ".join({"lat_acc": "lat_acc / speed^2", "yaw_rate": "yaw rate / speed"}[c] for c in channels)
+        if not INERTIAL_AGREE[0] <= agreement <= INERTIAL_AGREE[1]:
+            _warn(lap, f"lap {lap.number}: {what} is {agreement:.2f} times the GPS curvature (expected 1): "
+                       f"not used for the circuit; check the channel's sign and unit"
+                       + (" (AiM logs lateral acceleration positive to the right)" if agreement < 0 else ""))
+        else:
+            ok = np.isfinite(psd_cells)
+            corners = ok & (np.abs(k_line) > 1.0 / 150.0)
+            psd = float(np.median(psd_cells[corners] if corners.sum() > 10 else psd_cells[ok]))
+            line_psd = line.noise_m ** 2 * line.period / max(line.points, 1)
+            curvature, _ = fuse_curvature(s, k_line, line.cutoff_m, line_psd, k_in, psd)
+    _plausibility(lap, s, curvature, line_track.length)
+    elevation = None
+    data = lap.data
+    if "altitude" in data:
+        z = data["altitude"].to_numpy(float)
+        ok = np.isfinite(z)
+        if ok.sum() >= 10:
+            u = np.clip(data["distance"].to_numpy(float) / lap.length, 0.0, 1.0 - 1e-9) * session.period
+            where = np.interp(u, table["u_dense"], table["arc_dense"])
+            elevation = elevation_profile(where[ok], z[ok], s, line_track.length)
+    return Track(track_name, s, curvature, elevation, line_track.x, line_track.y, closed=True)
+
+
+def _plausibility(lap: Lap, s: np.ndarray, curvature: np.ndarray, length: float) -> None:
+    """Warnings for a circuit from a log that cannot be right (see the module docstring)."""
+    if "speed" in lap.data:
+        v = interp_column(s * lap.length / length, lap.data["distance"].to_numpy(float),
+                          lap.data["speed"].to_numpy(float))
+        g_lat = np.where(np.isfinite(v), v, 0.0) ** 2 * np.abs(curvature) / 9.80665
+        worst = int(np.argmax(g_lat))
+        if g_lat[worst] > IMPLAUSIBLE_LATERAL_G:
+            _warn(lap, f"lap {lap.number}: the circuit has a {1 / abs(curvature[worst]):.1f} m radius at "
+                       f"{s[worst]:.0f} m where the car does {v[worst] * 3.6:.0f} km/h ({g_lat[worst]:.1f} g): "
+                       f"a GPS glitch; raise --gps-smoothing or give --track")
+    if lap.distance_source != "gps" and abs(length / lap.length - 1.0) > DISTANCE_MISMATCH_WARN:
+        _warn(lap, f"lap {lap.number}: the circuit from the GPS is {length:.0f} m, the lap's distance "
+                   f"{lap.length:.0f} m ({100 * (length / lap.length - 1):+.1f} %): check the speed channel "
+                   f"(unit, wheel scale) or the GPS")

@@ -28,6 +28,11 @@ __all__ = [
     "track_from_xy",
     "track_from_latlon",
     "local_tangent_plane",
+    "ClosedLineFit",
+    "fit_closed_line",
+    "fuse_curvature",
+    "track_from_line",
+    "remove_lap_drift",
 ]
 
 EXAMPLE_TRACK = Path(__file__).resolve().parents[1] / "data" / "example_circuit.csv"
@@ -281,14 +286,22 @@ def track_from_latlon(lat_deg, lon_deg, altitude_m=None, *, ds=1.0, smoothing=No
         if altitude.shape != x.shape or not np.all(np.isfinite(altitude)):
             raise TrackError(f"track {name!r}: altitude_m must be finite and match lat/lon "
                              f"({altitude.size} vs {x.size} points)")
-        kept = altitude[fit["kept"]]
-        # GPS altitude drifts by metres over a lap; spread the closing mismatch linearly so the
-        # wrap-around does not become a cliff in grade().
-        kept = kept - (kept[-1] - kept[0]) * fit["s_points"] / fit["length"]
-        on_grid = np.interp(fit["s"], fit["s_points"], kept, period=fit["length"])
-        samples = max(1, round(ELEVATION_WINDOW_M / (fit["length"] / fit["s"].size)))
-        elevation = _circular_rolling_mean(on_grid, samples | 1)  # odd window: no half-step shift
+        elevation = elevation_profile(fit["s_points"], altitude[fit["kept"]], fit["s"], fit["length"])
     return Track(name, fit["s"], fit["curvature"], elevation, fit["x"], fit["y"], closed=True)
+
+
+def elevation_profile(s_points, altitude, s, length):
+    """Logged altitude at lap positions s_points (ascending) -> smoothed elevation on the closed grid s.
+
+    GPS altitude drifts by metres over a lap; the closing mismatch is spread linearly so the
+    wrap-around does not become a cliff in grade(); then a ~25 m centred mean.
+    """
+    s_points = np.asarray(s_points, dtype=float)
+    altitude = np.asarray(altitude, dtype=float)
+    altitude = altitude - (altitude[-1] - altitude[0]) * s_points / length
+    on_grid = np.interp(s, s_points, altitude, period=length)
+    samples = max(1, round(ELEVATION_WINDOW_M / (length / s.size)))
+    return _circular_rolling_mean(on_grid, samples | 1)  # odd window: no half-step shift
 
 
 def local_tangent_plane(lat_deg, lon_deg, lat0=None, lon0=None):
@@ -529,19 +542,22 @@ class _PeriodicSmoother:
     (scipy's make_smoothing_spline needs tens of seconds for its own GCV at this size).
     """
 
-    def __init__(self, u, xy, period, node_step):
+    def __init__(self, u, xy, period, node_step, weights=None):
         n = max(16, int(round(period / node_step)))
         self.n, self.h, self.period = n, period / n, period
         self.B = _interpolation_matrix(u, n, self.h)
-        self.xy = xy
-        self.BtB = (self.B.T @ self.B).tocsc()
-        self.Bty = self.B.T @ xy
+        self.xy = xy.reshape(len(u), -1)
+        # weights: inverse noise variance of each point, normalised to a mean of 1
+        self.w = np.ones(len(u)) if weights is None else np.asarray(weights, dtype=float) / np.mean(weights)
+        W = sparse.diags(self.w)
+        self.BtB = (self.B.T @ W @ self.B).tocsc()
+        self.Bty = self.B.T @ (self.w[:, None] * self.xy)
         second = (sparse.diags([1.0, -2.0, 1.0], [-1, 0, 1], shape=(n, n), format="lil"))
         second[0, n - 1] = 1.0
         second[n - 1, 0] = 1.0
         second = second.tocsr()
         self.P = (second.T @ second).tocsc()
-        self.density = u.size / n          # points per node
+        self.density = len(u) / n          # points per node
         self._probes = np.random.default_rng(0).choice([-1.0, 1.0], size=(n, 24))
 
     def lam_for_cutoff(self, cutoff_m):
@@ -558,15 +574,27 @@ class _PeriodicSmoother:
         return nodes, residual, lu
 
     def trace(self, lu):
-        """Hutchinson estimate of trace(hat matrix) = trace((B'B + lam P)^-1 B'B)."""
+        """Hutchinson estimate of trace(hat matrix) = trace((B'WB + lam P)^-1 B'WB)."""
         z = self._probes
         return float(np.mean(np.sum(z * lu.solve(np.asarray(self.BtB @ z)), axis=0)))
 
     def gcv(self, lam):
         nodes, residual, lu = self.fit(lam)
-        m = residual.size                 # scalar observations (both axes)
-        df = 2.0 * self.trace(lu)
-        return m * float(np.sum(residual ** 2)) / max(m - df, 1.0) ** 2, nodes, residual, df
+        m = residual.size                 # scalar observations (every axis)
+        df = residual.shape[1] * self.trace(lu)
+        rss = float(np.sum(self.w[:, None] * residual ** 2))
+        return m * rss / max(m - df, 1.0) ** 2, nodes, residual, df
+
+
+def smooth_closed_samples(u, values, weights, period, *, node_step=GPS_NODE_STEP_M):
+    """Weighted periodic smoothing of scalar samples (e.g. curvature) with the smoothing chosen by GCV.
+
+    Returns (node values on ``period / n`` steps from 0, half-power cutoff wavelength [m]).
+    """
+    smoother = _PeriodicSmoother(np.asarray(u, dtype=float), np.asarray(values, dtype=float),
+                                 _positive(period, "period"), node_step, weights)
+    nodes, _, lam, _, _ = _choose_smoothing(smoother, None)
+    return nodes[:, 0], smoother.cutoff_for_lam(lam)
 
 
 def fit_closed_line(u, x, y, period, *, rms_m=None, node_step=GPS_NODE_STEP_M, name="") -> ClosedLineFit:
@@ -628,6 +656,68 @@ def fit_closed_line(u, x, y, period, *, rms_m=None, node_step=GPS_NODE_STEP_M, n
     residual_rms = float(np.sqrt(np.mean(np.sum(residual ** 2, axis=1))))
     return ClosedLineFit(period, nodes[:, 0].copy(), nodes[:, 1].copy(), noise, smoother.cutoff_for_lam(lam),
                          int(keep.sum()), int((~keep).sum()), outlier_distance, chosen, residual_rms)
+
+
+def fuse_curvature(s, line_curvature, line_cutoff_m, line_noise_psd, inertial_curvature, inertial_psd):
+    """Curvature from a smoothed GPS line fused with inertial curvature (a_y/v^2, r/v) on a closed lap.
+
+    Parameters
+    ----------
+    s : ndarray
+        Uniform closed grid [m].
+    line_curvature : ndarray
+        Curvature of the GPS line on s [1/m], smoothed by the line's filter
+        H(w) = 1 / (1 + (w / w_c)^4), w_c = 2 pi / ``line_cutoff_m``.
+    line_noise_psd : float
+        Spectral density of the lateral GPS position noise along the lap [m^2 / (1/m)], i.e.
+        noise variance per axis divided by points per metre; its curvature noise is that
+        times w^4.
+    inertial_curvature : ndarray
+        Inertial curvature on s [1/m]; NaN where there is none (standing still, no channel).
+    inertial_psd : float
+        Spectral density of its (white) noise [(1/m)^2 / (1/m)].
+
+    Returns
+    -------
+    curvature : ndarray
+    crossover_m : float
+        Wavelength below which the inertial channel carries more weight than the GPS.
+
+    Notes
+    -----
+    The blend is the Wiener weight of two measurements of one curvature:
+    W = S_inertial / (S_inertial + S_gps w^4) on the GPS, 1 - W on the inertial channel.
+    Because the GPS curvature is already filtered by H, what is fused is
+    k = k_in + W (k_gps - H k_in): exact for the true curvature whatever W is, and W only
+    decides which noise is let through.  W(0) = 1, so the heading change over the lap, and
+    with it the closing of the lap, comes from the GPS alone: accelerometer bias, banking
+    and a yaw-rate offset cannot make the heading drift.
+    """
+    s = np.asarray(s, dtype=float)
+    k_line = np.asarray(line_curvature, dtype=float)
+    k_in = np.asarray(inertial_curvature, dtype=float).copy()
+    missing = ~np.isfinite(k_in)
+    k_in[missing] = k_line[missing]   # no inertial data here: the GPS line stands in for it
+    if not (line_noise_psd > 0 and inertial_psd > 0):
+        return (k_line.copy(), math.inf) if not inertial_psd > 0 else (k_in, 0.0)
+    h = (s[-1] - s[0]) / (s.size - 1)
+    w = 2.0 * math.pi * np.fft.rfftfreq(s.size, h)
+    w_cross = (inertial_psd / line_noise_psd) ** 0.25
+    weight = 1.0 / (1.0 + (w / w_cross) ** 4)
+    line_filter = 1.0 / (1.0 + (w * line_cutoff_m / (2.0 * math.pi)) ** 4)
+    blend = np.fft.irfft(weight * (np.fft.rfft(k_line) - line_filter * np.fft.rfft(k_in)), n=s.size)
+    return k_in + blend, 2.0 * math.pi / w_cross
+
+
+def track_from_line(line: ClosedLineFit, ds: float = 1.0, *, name: str = "") -> tuple[Track, dict]:
+    """A closed Track along a :class:`ClosedLineFit`, resampled every ~ds metres of arc length.
+
+    Also returns the resampling table (``u`` of each grid point, ``u_dense``/``arc_dense`` to
+    map the line's parameter to arc length).
+    """
+    ds = _positive(ds, "ds")
+    fit = _resample_curve(line.curve, line.period, ds, True, dense_points=int(8 * line.period / min(ds, 1.0)))
+    return Track(name, fit["s"], fit["curvature"], x=fit["x"], y=fit["y"], closed=True), fit
 
 
 def remove_lap_drift(u, x, y, period, *, window_m=15.0):
