@@ -118,7 +118,7 @@ def gauss_markov(rng, sigma, n, rate_hz, tau_s):
 
 def write_log(path, circuit: Circuit, *, laps=3, gps_hz=20.0, logger_hz=20.0, white_m=0.0,
               markov_m=0.0, markov_tau_s=3.0, speed_noise_kmh=0.2, speed_scale=1.0, accel_noise_g=0.02,
-              seed=0, lat0=35.37, lon0=138.93, gps_all_zero=False, jump_m=0.0):
+              seed=0, lat0=35.37, lon0=138.93, gps_all_zero=False, jump_m=0.0, lat_acc=True):
     """Drive ``laps`` laps and write an AiM CSV; returns (lap time [s], speed profile)."""
     rng = np.random.default_rng(seed)
     v = speed_profile(circuit)
@@ -170,6 +170,9 @@ def write_log(path, circuit: Circuit, *, laps=3, gps_hz=20.0, logger_hz=20.0, wh
         # AiM logs lateral acceleration positive to the right
         rows.append(f'"{t[i]:.3f}","{speed_logged[i] * 3.6:.4f}","{-lat_acc_g[i]:.4f}",'
                     f'"{lat[i]:.8f}","{lon[i]:.8f}"')
+    if not lat_acc:  # a GPS-only logger
+        rows = [row.replace(',"GPS LatAcc"', "").replace(',"g"', "") if k < 10 else
+                ",".join(row.split(",")[:2] + row.split(",")[3:]) for k, row in enumerate(rows)]
     with open(path, "w", encoding="utf-8", newline="") as handle:
         handle.write("\n".join(rows) + "\n")
     return t_lap, v

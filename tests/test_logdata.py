@@ -167,10 +167,13 @@ def test_fuji_one_lap(fuji_log):
     assert d["speed"].max() == pytest.approx(209.4 * KMH, abs=0.1 * KMH)
     assert abs(d["latitude"].mean() - 35.37) < 0.01 and abs(d["longitude"].mean() - 138.93) < 0.01
     assert 4450 < lap.length < 4600                       # the 4.563 km racing course
-    assert lap.gps_path_length == pytest.approx(lap.length)
-    assert abs(lap.integrated_distance / lap.gps_path_length - 1) < 0.01
+    # the distance is integrated GPS speed; the smoothed GPS line agrees, so it is not rescaled
+    assert lap.distance_source == "speed" and lap.distance_scale == 1.0
+    assert lap.length == pytest.approx(lap.integrated_distance)
+    assert abs(lap.integrated_distance / lap.gps_path_length - 1) < 0.002
+    assert lap.gps_noise_m < 0.05                         # AiM filters its positions
     assert np.all(np.diff(d["distance"]) >= 0)
-    assert not any("scaled" in w for w in lap.warnings)   # < 2 %: no warning
+    assert not any("scaled" in w for w in lap.warnings)
 
 
 def test_fuji_select_lap(fuji_log):
@@ -604,15 +607,16 @@ def fake_track_module(monkeypatch):
     return calls
 
 
-def test_track_from_log_gps_route(fake_track_module, session):
+def test_track_from_log_gps_route(session):
+    # the circle of the synthetic session: every lap of the log shapes one line
     df, ends, circ = session
-    lap = split_laps(Log(channels=df, metadata={"beacon_markers_s": ends}, source="c.csv"))[0]
-    assert track_from_log(lap, ds=2.0) == "gps-track"
-    calls = fake_track_module
-    assert np.array_equal(calls["lat"], lap.data["latitude"].to_numpy())
-    assert np.array_equal(calls["lon"], lap.data["longitude"].to_numpy())
-    assert np.array_equal(calls["altitude"], lap.data["altitude"].to_numpy())
-    assert calls["ds"] == 2.0 and calls["name"] == "c lap 2"
+    laps = split_laps(Log(channels=df, metadata={"beacon_markers_s": ends}, source="c.csv"))
+    assert len(laps) == 2 and all(lap.session is laps[0].session for lap in laps)
+    tr = track_from_log(laps[0], ds=2.0)
+    assert tr.name == "c lap 2" and tr.ds == pytest.approx(2.0, rel=0.01)
+    assert tr.length == pytest.approx(circ, rel=0.002)
+    np.testing.assert_allclose(tr.curvature, 1 / 120.0, rtol=0.02)
+    assert tr.elevation is not None and tr.x is not None
 
 
 def test_track_from_log_curvature_fallback(fake_track_module, session):

@@ -539,12 +539,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _warning_printer(command: str, fallback):
+    """showwarning that prints a LapsimWarning as one plain line on stderr, others as Python does."""
+    from .errors import LapsimWarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, LapsimWarning):
+            print(f"lapsim {command}: warning: {message}", file=sys.stderr)
+        else:
+            fallback(message, category, filename, lineno, file, line)
+
+    return show
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("default")
+            warnings.showwarning = _warning_printer(args.command, warnings.showwarning)
             return args.run(args)
     except LapsimError as error:
         print(f"lapsim {args.command}: error: {error}", file=sys.stderr)

@@ -480,9 +480,10 @@ def track_from_log(lap: Lap, ds: float = 1.0, *, name: str | None = None,
         kappa = np.where(v > 5.0, ay / np.maximum(v, 5.0) ** 2, 0.0)
     kappa = _smooth_circular(kappa, int(round(smoothing_m / step)) | 1)
     heading_change = float(np.sum(kappa) * step)
-    _warn(lap, f"lap {lap.number}: no usable GPS position in the log; the circuit is lat_acc / speed^2 "
-               f"alone, whose heading turns {math.degrees(heading_change):.0f} deg over the lap instead of "
-               f"+-360 (accelerometer bias and banking are not corrected): give the circuit with --track")
+    turn = math.degrees(heading_change)
+    _warn(lap, f"lap {lap.number}: no usable GPS position in the log: the circuit is lat_acc / speed^2 "
+               f"alone (its heading turns {turn:.0f} deg over the lap; accelerometer bias and banking are not "
+               f"corrected, the line is not closed): give the circuit with --track")
     elevation = None
     if "altitude" in data:
         z = interp_column(s, d[keep], data["altitude"].to_numpy(float)[keep])
@@ -528,6 +529,7 @@ class _Session:
         self.laps = laps
         self._lines: dict = {}
         self._gps: list | None = None
+        self._period: float | None = None
 
     def gps_laps(self) -> list[tuple[Lap, np.ndarray, np.ndarray, np.ndarray]]:
         """(lap, lap fraction, latitude, longitude) of every fix of the laps with enough GPS."""
@@ -550,8 +552,14 @@ class _Session:
 
     @property
     def period(self) -> float:
-        """Reference lap length for the line's parameter: median of the laps' distances [m]."""
-        return float(np.median([entry[0].length for entry in self.gps_laps()]))
+        """Reference lap length for the line's parameter: median of the laps' distances [m].
+
+        Fixed at first use, so that a later correction of the lap distances does not move the
+        parameter of a line already fitted (every lap maps to it by its fraction of the lap).
+        """
+        if self._period is None:
+            self._period = float(np.median([entry[0].length for entry in self.gps_laps()]))
+        return self._period
 
     def origin(self) -> tuple[float, float]:
         _, _, lat, lon = self.gps_laps()[0]
@@ -609,26 +617,32 @@ def _attach_session(laps: list[Lap]) -> None:
     spread = float(np.ptp(ratios))
     consistent = (bend < SCALE_CONSISTENCY and spread < SCALE_CONSISTENCY
                   and line.noise_m < GPS_NOISE_WARN_M)
-    for lap, lap_ratio in zip(speed_laps, ratios):
+    numbers = ", ".join(str(lap.number) for lap in speed_laps)
+    off = [lap for lap, lap_ratio in zip(speed_laps, ratios) if abs(lap_ratio - 1.0) > DISTANCE_AGREE]
+    for lap in speed_laps:
         lap.gps_path_length = gps_length
         lap.gps_noise_m = line.noise_m
-        if abs(lap_ratio - 1.0) <= DISTANCE_AGREE:
-            continue
-        if consistent:
+    if not off:
+        return
+    integrated = ", ".join(f"{lap.integrated_distance:.1f}" for lap in off)
+    laps_text = f"lap{'s' if len(off) > 1 else ''} {', '.join(str(lap.number) for lap in off)}"
+    if consistent:
+        message = (f"{laps_text}: integrated speed gives {integrated} m, the smoothed GPS line {gps_length:.1f} m, "
+                   f"by one factor on every lap ({numbers}) and along the lap: speed and distance scaled by "
+                   f"{ratio:.4f} as a wheel-speed scale error (check the tyre circumference / speed unit)")
+        for lap in off:
             lap.data["distance"] *= ratio
             lap.data["speed"] *= ratio
             lap.distance_scale = ratio
             lap.distance_source = "speed scaled to GPS"
-            lap.warnings.append(
-                f"lap {lap.number}: integrated speed gives {lap.integrated_distance:.1f} m, the smoothed GPS "
-                f"line {gps_length:.1f} m (by the same factor on every lap and along the lap): speed and "
-                f"distance scaled by {ratio:.4f} as a wheel-speed scale error")
-        else:
-            lap.warnings.append(
-                f"lap {lap.number}: integrated speed gives {lap.integrated_distance:.1f} m, the smoothed GPS "
-                f"line {gps_length:.1f} m ({100 * (lap_ratio - 1):+.1f} %), not by one constant factor "
-                f"(laps differ by {100 * spread:.1f} %, along the lap by {100 * bend:.1f} %); distance "
-                f"kept from speed: check the speed channel and the GPS")
+    else:
+        message = (f"{laps_text}: integrated speed gives {integrated} m, the smoothed GPS line {gps_length:.1f} m "
+                   f"({100 * (ratio - 1):+.1f} %), not by one constant factor (laps differ by {100 * spread:.1f} %, "
+                   f"along the lap by {100 * bend:.1f} %): distance kept from speed; check the speed channel "
+                   f"and the GPS")
+    for lap in off[1:]:
+        lap.warnings.append(message)
+    _warn(off[0], message)
 
 
 def _inertial_curvature(session: _Session, table, s: np.ndarray):
