@@ -118,7 +118,7 @@ def gauss_markov(rng, sigma, n, rate_hz, tau_s):
 
 def write_log(path, circuit: Circuit, *, laps=3, gps_hz=20.0, logger_hz=20.0, white_m=0.0,
               markov_m=0.0, markov_tau_s=3.0, speed_noise_kmh=0.2, speed_scale=1.0, accel_noise_g=0.02,
-              seed=0, lat0=35.37, lon0=138.93, gps_all_zero=False, jump_m=0.0, lat_acc=True):
+              seed=0, lat0=35.37, lon0=138.93, gps_all_zero=False, jump_m=0.0, lat_acc=True, speed_offset_kmh=0.0, lat_acc_sign=1.0):
     """Drive ``laps`` laps and write an AiM CSV; returns (lap time [s], speed profile)."""
     rng = np.random.default_rng(seed)
     v = speed_profile(circuit)
@@ -156,8 +156,8 @@ def write_log(path, circuit: Circuit, *, laps=3, gps_hz=20.0, logger_hz=20.0, wh
     if gps_all_zero:
         lat = np.zeros_like(lat)
         lon = np.zeros_like(lon)
-    speed_logged = speed * speed_scale + rng.normal(0.0, speed_noise_kmh / 3.6, t.size)
-    lat_acc_g = a_y / 9.80665 + rng.normal(0.0, accel_noise_g, t.size)
+    speed_logged = speed * speed_scale + speed_offset_kmh / 3.6 + rng.normal(0.0, speed_noise_kmh / 3.6, t.size)
+    lat_acc_g = lat_acc_sign * a_y / 9.80665 + rng.normal(0.0, accel_noise_g, t.size)
     markers = [lead + k * t_lap for k in range(laps + 1)]
     rows = [
         '"Format","AiM CSV File"', '"Session","independent test circuit"', '"Vehicle","test"',

@@ -678,6 +678,7 @@ def read_log(path: str | os.PathLike, *, mapping: Any = None, fmt: str | None = 
             channels[canon] = values[:, c] * factor
 
     # ---------------------------------------------------------------- GPS dropouts
+    never_fixed: set[str] = set()   # GPS channels emptied because the receiver never had a fix
     if "latitude" in channels and "longitude" in channels:
         lat, lon = channels["latitude"], channels["longitude"]
         nofix = (~np.isfinite(lat) | ~np.isfinite(lon) | ((lat == 0) & (lon == 0))
@@ -690,6 +691,8 @@ def read_log(path: str | os.PathLike, *, mapping: Any = None, fmt: str | None = 
             gps.discard("time")
             for c in gps:
                 channels[c] = np.where(nofix, np.nan, channels[c])
+            if nofix.all():
+                never_fixed = gps
             real = nofix & np.isfinite(lat) & np.isfinite(lon)
             if real.any():
                 warnings.append(f"{int(nofix.sum())} samples without GPS fix masked in "
@@ -706,6 +709,9 @@ def read_log(path: str | os.PathLike, *, mapping: Any = None, fmt: str | None = 
         if not ok.any():
             del channels[canon]
             rejected[canon] = f"column {sources[canon][0]!r} has no valid sample"
+            if canon in never_fixed:
+                rejected[canon] += (": the GPS has no fix in any sample (latitude/longitude all 0 or out of "
+                                    "range, or no satellites)")
             warnings.append(f"{canon} dropped: column {sources[canon][0]!r} has no valid sample")
             sources.pop(canon)
             continue
