@@ -1,11 +1,13 @@
 """lapsim synth: measured-like logs that the readers take back, with seeded imperfections."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from lapsim.cli import main
 from lapsim.logs import read_log, split_laps
-from lapsim.analysis import NOISELESS, SensorModel, synthesize, write_synthetic_log
+from lapsim.analysis import NOISELESS, SENSOR_PRESETS, SensorModel, synthesize, write_synthetic_log
 from lapsim.errors import LapsimError
 from lapsim.model import EXAMPLE_TRACK
 from lapsim.model import EXAMPLE_VEHICLE
@@ -73,3 +75,74 @@ def test_cli_synth_and_bad_input(tmp_path, capsys):
     assert not (tmp_path / "x.csv").exists() and not (tmp_path / "y.csv").exists()
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and all(line.startswith("lapsim synth: error:") for line in err)
+
+
+@pytest.fixture(scope="module")
+def short_track():
+    """A 714 m oval: the noise-model tests need GPS geometry, not a long lap."""
+    from lapsim.track import track_from_segments
+
+    return track_from_segments(["straight", "left", "straight", "left"], [200.0, np.pi * 50, 200.0, np.pi * 50],
+                               [0.0, 50.0, 0.0, 50.0], name="oval")
+
+
+@pytest.mark.slow
+def test_default_sensor_model_is_unchanged(track, car, session):
+    # the noise models added later draw nothing when they are off: same seed, same file
+    again = synthesize(track, car, laps=2, seed=7, sensors=SensorModel(gps_white_m=0.0, gps_rate_hz=None,
+                                                                          speed_offset_kmh=0.0, speed_scale=1.0))
+    assert again.channels.equals(session.channels)
+
+
+def gps_steps(channels):
+    lat = channels["latitude"].to_numpy()
+    return (np.diff(lat) != 0) & (lat[1:] != 0) & (lat[:-1] != 0)
+
+
+def test_gps_rate_holds_the_last_fix_and_other_channels_keep_the_logger_rate(short_track, car):
+    ten = synthesize(short_track, car, laps=1, seed=1, sensors=SENSOR_PRESETS["cheap-10hz"])
+    rows = ten.channels
+    assert np.median(np.diff(rows["time"])) == pytest.approx(0.05)            # logger rate 20 Hz
+    assert gps_steps(rows).mean() == pytest.approx(0.5, abs=0.03)               # a new fix every 2nd row
+    assert np.mean(np.diff(rows["speed"].to_numpy()) != 0) > 0.99               # speed on every row
+
+
+def test_white_and_wandering_gps_noise_are_what_was_asked(short_track, car):
+    from lapsim.track import local_tangent_plane
+
+    clean = synthesize(short_track, car, laps=1, seed=2, sensors=NOISELESS)
+    spec = dataclasses.replace(NOISELESS, gps_white_m=1.0)
+    noisy = synthesize(short_track, car, laps=1, seed=2, sensors=spec)
+    a = clean.channels
+    b = noisy.channels
+    xa, ya = local_tangent_plane(a["latitude"], a["longitude"], 35.37, 138.93)
+    xb, yb = local_tangent_plane(b["latitude"], b["longitude"], 35.37, 138.93)
+    error = np.concatenate([xb - xa, yb - ya])
+    assert np.std(error) == pytest.approx(1.0, rel=0.05)
+    assert abs(np.corrcoef(error[:-1], error[1:])[0, 1]) < 0.1                  # white
+    wander = synthesize(short_track, car, laps=1, seed=2, sensors=dataclasses.replace(NOISELESS, position_m=1.0))
+    xw, _ = local_tangent_plane(wander.channels["latitude"], wander.channels["longitude"], 35.37, 138.93)
+    assert np.corrcoef((xw - xa)[:-1], (xw - xa)[1:])[0, 1] > 0.95               # Gauss-Markov
+
+
+def test_speed_sensor_scale_and_offset(short_track, car):
+    clean = synthesize(short_track, car, laps=1, seed=2, sensors=NOISELESS)
+    bad = synthesize(short_track, car, laps=1, seed=2,
+                     sensors=dataclasses.replace(NOISELESS, speed_scale=1.03, speed_offset_kmh=2.0))
+    np.testing.assert_allclose(bad.channels["speed"], clean.channels["speed"] * 1.03 + 2.0 / 3.6, rtol=1e-12)
+
+
+@pytest.mark.parametrize("bad", [dict(gps_rate_hz=0.0), dict(speed_scale=0.0), dict(gps_white_m=-1.0),
+                                 dict(speed_offset_kmh=float("inf"))])
+def test_impossible_noise_models_are_refused(bad):
+    with pytest.raises(LapsimError):
+        SensorModel(**bad)
+
+
+@pytest.mark.slow
+def test_cli_synth_cheap_logger(tmp_path):
+    out = tmp_path / "cheap.csv"
+    assert main(["synth", "--track", str(EXAMPLE_TRACK), "--vehicle", str(EXAMPLE_VEHICLE), "--laps", "1",
+                 "--sensors", "cheap-10hz", "--gps-rate", "5", "--out", str(out)]) == 0
+    log = read_log(out)
+    assert gps_steps(log.channels).mean() == pytest.approx(0.25, abs=0.03)

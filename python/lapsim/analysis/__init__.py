@@ -10,11 +10,12 @@ from ._compare import (
     speed_rmse_batch,
     weighted_rmse,
 )
-from ._synth import NOISELESS, SensorModel, synthesize, write_synthetic_log
+from ._synth import NOISELESS, SENSOR_PRESETS, SensorModel, synthesize, write_synthetic_log
 
 __all__ = [
     "Comparison",
     "NOISELESS",
+    "SENSOR_PRESETS",
     "SensorModel",
     "braking_points_and_apexes",
     "compare_lap",

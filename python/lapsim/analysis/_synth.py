@@ -6,6 +6,18 @@ way a logger would: GPS position, altitude and speed at the export rate (20 Hz),
 accelerations measured at 25 Hz and resampled to the export rows, engine speed, throttle
 and brake pressure. Sensor noise, GPS dropouts and the driver's lap-to-lap variability are
 all drawn from one seeded generator, so the same seed gives the same file.
+
+Sensor models (:class:`SensorModel`; the default is a well-filtered logger like the AiM at
+Fuji, and :data:`SENSOR_PRESETS` names typical others):
+
+* GPS position noise per axis: Gauss-Markov (``position_m``, correlation time
+  ``gps_correlation_s``: a fix wanders slowly) plus white noise (``gps_white_m``: an
+  unfiltered receiver or a phone);
+* GPS fix rate ``gps_rate_hz`` (5, 10, 20, 25 Hz ...; None = every export row): the other
+  channels stay at the export rate and the logger repeats the last fix until the next one;
+* speed sensor: white noise ``speed_kmh``, offset ``speed_offset_kmh`` and scale
+  ``speed_scale`` (a wheel-speed sensor with the wrong tyre circumference);
+* GPS dropouts: a Poisson number per lap, each written as zeros.
 """
 
 from __future__ import annotations
@@ -25,9 +37,10 @@ RUN_IN_S = 2.0  # s of data before the first beacon
 GPS_CORRELATION_S = 2.0  # GPS position errors wander slowly; white noise would inflate the path length
 
 
-def _correlated_noise(rng, sigma: float, n: int, rate_hz: float) -> np.ndarray:
+def _correlated_noise(rng, sigma: float, n: int, rate_hz: float,
+                      correlation_s: float = GPS_CORRELATION_S) -> np.ndarray:
     """First-order Gauss-Markov noise of standard deviation ``sigma``."""
-    phi = math.exp(-1.0 / (rate_hz * GPS_CORRELATION_S))
+    phi = math.exp(-1.0 / (rate_hz * correlation_s))
     kicks = rng.normal(0.0, sigma * math.sqrt(1.0 - phi * phi), n)
     noise = np.empty(n)
     noise[0] = rng.normal(0.0, sigma)
@@ -41,7 +54,12 @@ class SensorModel:
     """Noise and imperfections of the synthetic logger and driver (standard deviations)."""
 
     speed_kmh: float = 0.3
-    position_m: float = 0.4
+    position_m: float = 0.4                   # Gauss-Markov (wandering) GPS error per axis
+    gps_white_m: float = 0.0                  # white GPS error per axis
+    gps_correlation_s: float = GPS_CORRELATION_S
+    gps_rate_hz: float | None = None          # None: a fix on every export row
+    speed_offset_kmh: float = 0.0
+    speed_scale: float = 1.0
     altitude_m: float = 0.3
     accel_g: float = 0.03
     engine_rpm: float = 15.0
@@ -51,11 +69,19 @@ class SensorModel:
     grip_use: tuple[float, float] = (0.995, 1.0)  # fraction of the grip the driver uses, per lap
 
     def __post_init__(self):
-        for name in ("speed_kmh", "position_m", "altitude_m", "accel_g", "engine_rpm", "throttle_pct",
-                     "gps_dropouts_per_lap"):
+        for name in ("speed_kmh", "position_m", "gps_white_m", "altitude_m", "accel_g", "engine_rpm",
+                     "throttle_pct", "gps_dropouts_per_lap"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise LapsimError(f"sensor model: {name} must be a finite number >= 0 (got {value!r})")
+        for name in ("gps_correlation_s", "speed_scale"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise LapsimError(f"sensor model: {name} must be a finite number > 0 (got {value!r})")
+        if not math.isfinite(self.speed_offset_kmh):
+            raise LapsimError(f"sensor model: speed_offset_kmh must be finite (got {self.speed_offset_kmh!r})")
+        if self.gps_rate_hz is not None and not (math.isfinite(self.gps_rate_hz) and self.gps_rate_hz > 0):
+            raise LapsimError(f"sensor model: gps_rate_hz must be > 0 Hz or None (got {self.gps_rate_hz!r})")
         low, high = self.grip_use
         if not 0.5 <= low <= high <= 1.0:
             raise LapsimError(f"sensor model: grip_use must satisfy 0.5 <= low <= high <= 1 (got {self.grip_use})")
@@ -63,7 +89,24 @@ class SensorModel:
             raise LapsimError(f"sensor model: gps_dropout_s must be 0 < low <= high (got {self.gps_dropout_s})")
 
 
-NOISELESS = SensorModel(0, 0, 0, 0, 0, 0, 0, (0.1, 0.1), (1.0, 1.0))
+NOISELESS = SensorModel(speed_kmh=0, position_m=0, altitude_m=0, accel_g=0, engine_rpm=0, throttle_pct=0,
+                        gps_dropouts_per_lap=0, gps_dropout_s=(0.1, 0.1), grip_use=(1.0, 1.0))
+
+#: typical loggers by name (``lapsim synth --sensors NAME``)
+SENSOR_PRESETS: dict[str, SensorModel] = {
+    "default": SensorModel(),
+    "noiseless": NOISELESS,
+    # a budget 10 Hz GPS unit: unfiltered fixes, some wander, dropouts
+    "cheap-10hz": SensorModel(position_m=0.5, gps_white_m=1.0, gps_rate_hz=10.0, speed_kmh=0.5,
+                              gps_dropouts_per_lap=1.5),
+    # a 25 Hz GNSS unit with little filtering
+    "gnss-25hz": SensorModel(position_m=0.2, gps_white_m=0.3, gps_rate_hz=25.0),
+    # a phone app: 5 Hz, metres of wander
+    "phone-5hz": SensorModel(position_m=1.5, gps_white_m=1.0, gps_correlation_s=5.0, gps_rate_hz=5.0,
+                             speed_kmh=1.0, accel_g=0.05, gps_dropouts_per_lap=2.0),
+    # a wheel-speed sensor set up for the wrong tyre
+    "wheel-speed-3pct": SensorModel(speed_scale=1.03),
+}
 
 
 @dataclass
@@ -124,8 +167,26 @@ def synthesize(track, vehicle, *, laps: int = 3, seed: int = 0, sensors: SensorM
     x = np.interp(s_lap, s_closed, np.append(track.x, track.x[0]))
     y = np.interp(s_lap, s_closed, np.append(track.y, track.y[0]))
     heading = np.arctan2(np.gradient(x), np.gradient(y)) % (2 * np.pi)  # compass: clockwise from north
-    x_noisy = x + _correlated_noise(rng, sensors.position_m, t.size, sample_rate_hz)
-    y_noisy = y + _correlated_noise(rng, sensors.position_m, t.size, sample_rate_hz)
+    if sensors.gps_rate_hz is None:
+        x_noisy = x + _correlated_noise(rng, sensors.position_m, t.size, sample_rate_hz, sensors.gps_correlation_s)
+        y_noisy = y + _correlated_noise(rng, sensors.position_m, t.size, sample_rate_hz, sensors.gps_correlation_s)
+        if sensors.gps_white_m > 0:
+            x_noisy = x_noisy + rng.normal(0.0, sensors.gps_white_m, t.size)
+            y_noisy = y_noisy + rng.normal(0.0, sensors.gps_white_m, t.size)
+    else:
+        # fixes at the receiver's rate; the logger writes the last fix on every row until the next
+        t_fix = np.arange(0.0, offset, 1.0 / sensors.gps_rate_hz)
+        fix_s = np.empty_like(t_fix)
+        fix_lap = np.searchsorted(np.cumsum(lap_times), t_fix, side="right")
+        for k, piece in enumerate(pieces):
+            rows = fix_lap == k
+            fix_s[rows] = np.interp(t_fix[rows], piece["t"], piece["s_lap"])
+        noise = [_correlated_noise(rng, sensors.position_m, t_fix.size, sensors.gps_rate_hz, sensors.gps_correlation_s)
+                 + rng.normal(0.0, sensors.gps_white_m, t_fix.size) for _ in range(2)]
+        fix_x = np.interp(fix_s, s_closed, np.append(track.x, track.x[0])) + noise[0]
+        fix_y = np.interp(fix_s, s_closed, np.append(track.y, track.y[0])) + noise[1]
+        last = np.clip(np.searchsorted(t_fix, t + 1e-9, side="right") - 1, 0, t_fix.size - 1)
+        x_noisy, y_noisy = fix_x[last], fix_y[last]
     latitude, longitude = latlon_from_tangent_plane(x_noisy, y_noisy, *origin)
     elevation = (np.interp(s_lap, s_closed, np.append(track.elevation, track.elevation[0]))
                  if track.elevation is not None else np.zeros_like(t))
@@ -136,6 +197,8 @@ def synthesize(track, vehicle, *, laps: int = 3, seed: int = 0, sensors: SensorM
     lat_acc = at("a_y", accel_times) + rng.normal(0.0, sensors.accel_g * G0, accel_times.size)
 
     speed = at("v") + rng.normal(0.0, sensors.speed_kmh / 3.6, t.size)
+    if sensors.speed_scale != 1.0 or sensors.speed_offset_kmh != 0.0:
+        speed = speed * sensors.speed_scale + sensors.speed_offset_kmh / 3.6
     channels = pd.DataFrame({
         "time": t,
         "speed": np.maximum(speed, 0.0),

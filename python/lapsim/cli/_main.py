@@ -224,7 +224,9 @@ def _parse_effects(items) -> dict:
 
 
 def _cmd_synth(args) -> int:
-    from lapsim.analysis import SensorModel, NOISELESS, synthesize, write_synthetic_log
+    import dataclasses
+
+    from lapsim.analysis import NOISELESS, SENSOR_PRESETS, synthesize, write_synthetic_log
     from lapsim.model import load_track
     from lapsim.model import load_vehicle
 
@@ -233,8 +235,12 @@ def _cmd_synth(args) -> int:
     effects = _parse_effects(args.effect)
     if effects:
         vehicle = vehicle.with_params(effects={**vehicle.effects, **effects})
-    session = synthesize(track, vehicle, laps=args.laps, seed=args.seed,
-                         sensors=NOISELESS if args.noiseless else SensorModel())
+    sensors = NOISELESS if args.noiseless else SENSOR_PRESETS[args.sensors]
+    overrides = {name: value for name, value in (("gps_white_m", args.gps_white), ("gps_rate_hz", args.gps_rate))
+                 if value is not None}
+    if overrides:
+        sensors = dataclasses.replace(sensors, **overrides)
+    session = synthesize(track, vehicle, laps=args.laps, seed=args.seed, sensors=sensors)
     write_synthetic_log(args.out, session, args.format)
     print(f"wrote {args.out}: {args.laps} laps, lap times " + ", ".join(f"{t:.3f}" for t in session.lap_times) + " s")
     return 0
@@ -468,6 +474,11 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--seed", type=int, default=0, help="seed of the noise, dropouts and driver variability")
     synth.add_argument("--format", default="aim", choices=["aim", "motec"], help="logger export format")
     synth.add_argument("--noiseless", action="store_true", help="no sensor noise, no dropouts, an ideal driver")
+    synth.add_argument("--sensors", default="default", choices=["default", "noiseless", "cheap-10hz", "gnss-25hz",
+                                                                "phone-5hz", "wheel-speed-3pct"],
+                       help="logger noise model (lapsim.synth.SENSOR_PRESETS)")
+    synth.add_argument("--gps-white", type=float, default=None, help="white GPS position noise, m per axis")
+    synth.add_argument("--gps-rate", type=float, default=None, help="GPS fix rate, Hz (other channels: 20 Hz)")
     synth.add_argument("--out", required=True, help="CSV to write")
     synth.set_defaults(run=_cmd_synth)
 
