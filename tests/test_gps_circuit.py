@@ -5,6 +5,7 @@ uses no lapsim code: straights, clothoids and arcs with an exact length and exac
 """
 
 import math
+import re
 import subprocess
 import sys
 import warnings
@@ -150,7 +151,8 @@ def test_lat_acc_of_the_wrong_sign_is_not_fused(tmp_path, circuit):
     path = tmp_path / "log.csv"
     gps_circuit.write_log(path, circuit, white_m=0.3, seed=1, lat_acc_sign=-1.0)
     laps, track, caught = build(path)
-    assert any("-1.0" in message and "not used" in message and "right" in message for message in caught)
+    assert any(re.search(r"lat_acc / speed\^2 is -(0\.9\d|1\.0\d) times the GPS curvature", message)
+               and "not used" in message and "positive to the right" in message for message in caught)
     assert np.sum(track.curvature) * track.ds == pytest.approx(2 * math.pi, abs=0.01)
 
 
@@ -187,7 +189,8 @@ def test_fuji_with_added_gps_noise_compares_like_the_clean_log(tmp_path):
     metrics = {}
     for name, path in (("clean", FUJI), ("noisy", noisy)):
         laps, track, caught = build(path)
-        assert caught == []
+        # the Fuji logger's gyro reads ~0.89 of the path's turn rate (mounting): calibrated, said once
+        assert len(caught) == 1 and "yaw rate / speed is 0.8" in caught[0] and "calibrated" in caught[0]
         lap = laps[0]
         assert lap.lap_time == pytest.approx(117.476, abs=1e-9)
         assert 4500 < lap.length < 4520 and lap.distance_source == "speed"

@@ -645,21 +645,14 @@ def _attach_session(laps: list[Lap]) -> None:
     _warn(off[0], message)
 
 
-def _inertial_curvature(session: _Session, table, s: np.ndarray):
-    """lat_acc / v^2 (and yaw rate / v) of every lap, smoothed on the grid s, with its noise density.
+def _inertial_samples(session: _Session, table) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Curvature samples of every lap from lat_acc / v^2 and yaw rate / v: channel -> (s, curvature, weight).
 
-    Every sample is weighted by the inverse variance of its curvature (sensor noise / v^2 or
-    / v, so slow corners count less per sample); the samples of all laps are smoothed
-    together by a weighted periodic spline whose smoothing GCV chooses.  Returns (curvature
-    on s, or None without any inertial channel; noise spectral density per grid cell, NaN
-    where no sample fell; the channels used).
+    s is the position on the GPS line [m]; the weight is the inverse variance of the sample's
+    curvature (the sensor's white noise, estimated from its second differences, over v^2 or
+    v), so slow corners count less per sample than fast ones.
     """
-    from lapsim.model._track import smooth_closed_samples
-
-    h = float(s[1] - s[0])
-    length = h * s.size
-    arcs, kappas, weights = [], [], []
-    channels = set()
+    out: dict[str, list] = {}
     for lap, _, _, _ in session.gps_laps():
         data = lap.data
         if "speed" not in data:
@@ -675,23 +668,67 @@ def _inertial_curvature(session: _Session, table, s: np.ndarray):
             ok = moving & np.isfinite(signal)
             if ok.sum() < 10:
                 continue
-            # white-noise level from the second differences (the signal's own are far smaller)
-            second = np.diff(signal[np.isfinite(signal)], 2)
+            second = np.diff(signal[np.isfinite(signal)], 2)   # the signal's own are far smaller
             sigma = max(1.4826 * float(np.median(np.abs(second))) / math.sqrt(6.0), 1e-3)
-            arcs.append(arc[ok])
-            kappas.append(signal[ok] / v[ok] ** power)
-            weights.append(v[ok] ** (2 * power) / sigma ** 2)   # 1 / variance of each sample's curvature
-            channels.add(channel)
-    if not channels:
-        return None, None, []
-    arc, kappa, weight = (np.concatenate(x) for x in (arcs, kappas, weights))
+            out.setdefault(channel, []).append((arc[ok], signal[ok] / v[ok] ** power,
+                                                v[ok] ** (2 * power) / sigma ** 2))
+    return {c: tuple(np.concatenate(part) for part in zip(*pieces)) for c, pieces in out.items()}
+
+
+def _binned(arc: np.ndarray, values: np.ndarray, weights: np.ndarray, h: float, n: int):
+    """Weighted mean of the samples in each grid cell (NaN where none) and the cells' total weight."""
+    cells = np.rint(arc / h).astype(int) % n
+    total = np.bincount(cells, weights, n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(total > 0, np.bincount(cells, weights * values, n) / total, np.nan), total
+
+
+_CHANNEL_TEXT = {"lat_acc": "lat_acc / speed^2", "yaw_rate": "yaw rate / speed"}
+
+
+def _inertial_curvature(lap: Lap, session: _Session, line, table, s: np.ndarray, k_line: np.ndarray):
+    """Inertial curvature on s that agrees with the GPS line, and its noise spectral density.
+
+    Each channel is compared with the GPS curvature at wavelengths over ~60 m (the channel
+    filtered as the GPS line is): a channel off by more than INERTIAL_AGREE is not used (a
+    warning names the factor); one within it is calibrated to the GPS (a mounting or unit
+    scale; warned above 5 %).  The samples of the channels kept are smoothed together by a
+    weighted periodic spline whose smoothing GCV chooses.  Returns (curvature or None, psd).
+    """
+    from lapsim.model._track import smooth_closed_samples
+
+    h = float(s[1] - s[0])
+    length = h * s.size
+    kept = []
+    reference = _lowpass(k_line, h, 60.0)
+    for channel, (arc, kappa, weight) in _inertial_samples(session, table).items():
+        binned, _ = _binned(arc, kappa, weight, h, s.size)
+        has = np.isfinite(binned)
+        if has.sum() < 10:
+            continue
+        filled = np.interp(s, s[has], binned[has], period=length)   # cells between samples
+        seen = _lowpass(_lowpass(filled, h, line.cutoff_m), h, 60.0)
+        ratio = float(np.sum(reference * seen) / max(np.sum(reference ** 2), 1e-30))
+        what = _CHANNEL_TEXT[channel]
+        if not INERTIAL_AGREE[0] <= ratio <= INERTIAL_AGREE[1]:
+            _warn(lap, f"lap {lap.number}: {what} is {ratio:.2f} times the GPS curvature (expected 1): not used "
+                       f"for the circuit; check the channel's sign and unit"
+                       + (" (AiM logs it positive to the right)" if ratio < 0 else ""))
+            continue
+        if abs(ratio - 1.0) > 0.05:
+            _warn(lap, f"lap {lap.number}: {what} is {ratio:.2f} times the GPS curvature: calibrated to the GPS "
+                       f"for the circuit (sensor mounting or scale)")
+        kept.append((arc, kappa / ratio, weight * ratio ** 2))
+    if not kept:
+        return None, 0.0
+    arc, kappa, weight = (np.concatenate(part) for part in zip(*kept))
     nodes, _ = smooth_closed_samples(arc, kappa, weight, length)
-    node_s = np.arange(nodes.size) * (length / nodes.size)
-    smoothed = np.interp(s, node_s, nodes, period=length)
-    cell_weight = np.bincount(np.rint(arc / h).astype(int) % s.size, weight, s.size)
-    with np.errstate(divide="ignore"):
-        psd_cells = np.where(cell_weight > 0, h / cell_weight, np.nan)
-    return smoothed, psd_cells, sorted(channels)
+    smoothed = np.interp(s, np.arange(nodes.size) * (length / nodes.size), nodes, period=length)
+    _, cell_weight = _binned(arc, kappa, weight, h, s.size)
+    psd_cells = h / cell_weight[cell_weight > 0]
+    corners = (np.abs(k_line) > 1.0 / 150.0)[cell_weight > 0]
+    psd = float(np.median(psd_cells[corners] if corners.sum() > 10 else psd_cells))
+    return smoothed, psd
 
 
 def _lowpass(values: np.ndarray, h: float, wavelength: float) -> np.ndarray:
@@ -718,21 +755,10 @@ def _track_from_gps(session: _Session, lap: Lap, ds: float, track_name: str, rms
     line_track, table = track_from_line(line, ds, name=track_name)
     s, k_line = line_track.s, line_track.curvature
     curvature = k_line
-    k_in, psd_cells, channels = _inertial_curvature(session, table, s)
-    if channels:
-        low_line, low_in = _lowpass(k_line, line_track.ds, 60.0), _lowpass(k_in, line_track.ds, 60.0)
-        agreement = float(np.sum(low_line * low_in) / max(np.sum(low_line ** 2), 1e-30))
-        what = " and ".join({"lat_acc": "lat_acc / speed^2", "yaw_rate": "yaw rate / speed"}[c] for c in channels)
-        if not INERTIAL_AGREE[0] <= agreement <= INERTIAL_AGREE[1]:
-            _warn(lap, f"lap {lap.number}: {what} is {agreement:.2f} times the GPS curvature (expected 1): "
-                       f"not used for the circuit; check the channel's sign and unit"
-                       + (" (AiM logs lateral acceleration positive to the right)" if agreement < 0 else ""))
-        else:
-            ok = np.isfinite(psd_cells)
-            corners = ok & (np.abs(k_line) > 1.0 / 150.0)
-            psd = float(np.median(psd_cells[corners] if corners.sum() > 10 else psd_cells[ok]))
-            line_psd = line.noise_m ** 2 * line.period / max(line.points, 1)
-            curvature, _ = fuse_curvature(s, k_line, line.cutoff_m, line_psd, k_in, psd)
+    k_in, psd = _inertial_curvature(lap, session, line, table, s, k_line)
+    if k_in is not None:
+        line_psd = line.noise_m ** 2 * line.period / max(line.points, 1)
+        curvature, _ = fuse_curvature(s, k_line, line.cutoff_m, line_psd, k_in, psd)
     _plausibility(lap, s, curvature, line_track.length)
     elevation = None
     data = lap.data

@@ -38,19 +38,20 @@ throttle       0..1    Throttle Pos, Throttle-pct, TPS, Throttle, Throttle Posit
 brake          Pa      Brake Pressure, BRK, Brake Press, Brake Pressure Front, Brake Pres Front
 steering       rad     Steered Angle, steering, Steering Angle
 heading        rad     GPS Heading, Heading (compass: clockwise from north, as logged)
+yaw_rate       rad/s   YawRate, Yaw Rate, Gyro Z, GyroZ (left positive; AiM logs it right positive)
 =============  ======  ==========================================================================
 
 GPS-derived channels come first where both exist (GPS speed does not depend on tyre radius or
 wheel spin; GPS accelerations are consistent with speed and path).  The canonical name itself
 (``speed``, ``engine_speed`` ...) is accepted as a last alias.  Sign convention: ``lat_acc`` and
-``steering`` are positive to the LEFT (ISO 8855, same sign as the track curvature).  AiM logs
-both positive to the right (checked on the Fuji lap against the GPS path), so AiM values are
+``steering`` (and ``yaw_rate``) are positive to the LEFT (ISO 8855, same sign as the track
+curvature).  AiM logs them positive to the right (checked on the Fuji lap against the GPS path), so AiM values are
 negated on reading and writing; MoTeC and plain values are taken as logged (``invert = true``
 in a mapping flips a channel).  Channels that are not canonical are kept unconverted in
 ``Log.raw`` (units in ``Log.raw_units``).
 
 Units (from the units row, case-insensitive; the full table is ``UNITS``): s; km/h, kph, mph,
-m/s; g, m/s^2; deg, rad; rpm, rad/s; bar, kPa, psi; %; m, ft.  Deliberately absent: units that
+m/s; g, m/s^2; deg, rad; rpm, rad/s; deg/s; bar, kPa, psi; %; m, ft.  Deliberately absent: units that
 a dropped or inserted character could turn into another valid unit of the same kind (ms vs s,
 Pa vs kPa), so a damaged units row can only lose a channel, never rescale it.  A canonical channel whose unit is missing or unknown (or of the
 wrong kind) is never guessed: the next alias is tried, else the channel is left out and
@@ -143,6 +144,7 @@ CANONICAL_CHANNELS: dict[str, str] = {
     "brake": "pressure",
     "steering": "angle",
     "heading": "angle",
+    "yaw_rate": "angular_rate",
 }
 
 #: canonical channel -> source names in priority order (compared case-insensitively)
@@ -159,6 +161,7 @@ CHANNEL_ALIASES: dict[str, tuple[str, ...]] = {
     "brake": ("Brake Pressure", "BRK", "Brake Press", "Brake Pressure Front", "Brake Pres Front"),
     "steering": ("Steered Angle", "steering", "Steering Angle"),
     "heading": ("GPS Heading", "Heading"),
+    "yaw_rate": ("YawRate", "Yaw Rate", "Gyro Z", "GyroZ"),
 }
 _NSAT_ALIASES = ("gps nsat", "gps sats", "gps satellites", "nsat", "satellites")
 
@@ -173,10 +176,11 @@ UNITS: dict[str, dict[str, float]] = {
     "fraction": {"%": 0.01},
     "pressure": {"bar": 1e5, "kpa": 1e3, "psi": 6894.757293168},
     "angle": {"deg": math.pi / 180.0, "°": math.pi / 180.0, "degrees": math.pi / 180.0, "rad": 1.0},
+    "angular_rate": {"deg/s": math.pi / 180.0, "°/s": math.pi / 180.0, "rad/s": 1.0},
 }
 
 #: format -> canonical channel -> sign applied on reading (and again on writing)
-_SIGNS: dict[str, dict[str, float]] = {"aim": {"lat_acc": -1.0, "steering": -1.0}}
+_SIGNS: dict[str, dict[str, float]] = {"aim": {"lat_acc": -1.0, "steering": -1.0, "yaw_rate": -1.0}}
 
 #: canonical -> (column name, unit, decimals, factor SI -> native) written by write_aim_csv
 AIM_CHANNELS: dict[str, tuple[str, str, int, float]] = {
@@ -192,6 +196,7 @@ AIM_CHANNELS: dict[str, tuple[str, str, int, float]] = {
     "brake": ("BRK", "bar", 2, 1e-5),
     "steering": ("steering", "deg", 2, -180.0 / math.pi),
     "heading": ("GPS Heading", "deg", 4, 180.0 / math.pi),
+    "yaw_rate": ("YawRate", "deg/s", 2, -180.0 / math.pi),
 }
 #: the same for write_motec_csv
 MOTEC_CHANNELS: dict[str, tuple[str, str, int, float]] = {
@@ -207,6 +212,7 @@ MOTEC_CHANNELS: dict[str, tuple[str, str, int, float]] = {
     "brake": ("Brake Pressure", "bar", 2, 1e-5),
     "steering": ("Steered Angle", "deg", 2, 180.0 / math.pi),
     "heading": ("GPS Heading", "deg", 4, 180.0 / math.pi),
+    "yaw_rate": ("Yaw Rate", "deg/s", 2, 180.0 / math.pi),
 }
 
 _NUM = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
