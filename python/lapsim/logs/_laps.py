@@ -505,6 +505,10 @@ GPS_NOISE_ERROR_M = 5.0
 INERTIAL_MIN_SPEED = 8.0
 #: lat_acc / v^2 must be this close (as a factor) to the GPS curvature to be fused with it
 INERTIAL_AGREE = (0.8, 1.25)
+#: an inertial channel off the GPS curvature by more than this factor is calibrated to it
+INERTIAL_CALIBRATE = 0.05
+#: wavelength [m] above which inertial and GPS curvature are compared (GPS noise is small there)
+CHECK_WAVELENGTH_M = 100.0
 #: implied lateral acceleration [g] that no car on a circuit reaches: a curvature glitch
 IMPLAUSIBLE_LATERAL_G = 4.0
 #: fraction of a lap's rows that must have a GPS fix for the lap to shape the line
@@ -689,7 +693,7 @@ _CHANNEL_TEXT = {"lat_acc": "lat_acc / speed^2", "yaw_rate": "yaw rate / speed"}
 def _inertial_curvature(lap: Lap, session: _Session, line, table, s: np.ndarray, k_line: np.ndarray):
     """Inertial curvature on s that agrees with the GPS line, and its noise spectral density.
 
-    Each channel is compared with the GPS curvature at wavelengths over ~60 m (the channel
+    Each channel is compared with the GPS curvature at wavelengths over ~100 m (the channel
     filtered as the GPS line is): a channel off by more than INERTIAL_AGREE is not used (a
     warning names the factor); one within it is calibrated to the GPS (a mounting or unit
     scale; warned above 5 %).  The samples of the channels kept are smoothed together by a
@@ -700,24 +704,29 @@ def _inertial_curvature(lap: Lap, session: _Session, line, table, s: np.ndarray,
     h = float(s[1] - s[0])
     length = h * s.size
     kept = []
-    reference = _lowpass(k_line, h, 60.0)
+    reference = _lowpass(k_line, h, CHECK_WAVELENGTH_M)
     for channel, (arc, kappa, weight) in _inertial_samples(session, table).items():
         binned, _ = _binned(arc, kappa, weight, h, s.size)
         has = np.isfinite(binned)
         if has.sum() < 10:
             continue
         filled = np.interp(s, s[has], binned[has], period=length)   # cells between samples
-        seen = _lowpass(_lowpass(filled, h, line.cutoff_m), h, 60.0)
-        ratio = float(np.sum(reference * seen) / max(np.sum(reference ** 2), 1e-30))
+        seen = _lowpass(_lowpass(filled, h, line.cutoff_m), h, CHECK_WAVELENGTH_M)
+        # the GPS curvature is the noisier of the two: regress it on the channel (not the reverse,
+        # which would shrink the factor by the GPS noise)
+        ratio = float(np.sum(seen ** 2) / np.sum(reference * seen)) if np.sum(reference * seen) > 0 else \
+            float(np.sum(reference * seen) / max(np.sum(reference ** 2), 1e-30))
         what = _CHANNEL_TEXT[channel]
         if not INERTIAL_AGREE[0] <= ratio <= INERTIAL_AGREE[1]:
             _warn(lap, f"lap {lap.number}: {what} is {ratio:.2f} times the GPS curvature (expected 1): not used "
                        f"for the circuit; check the channel's sign and unit"
                        + (" (AiM logs it positive to the right)" if ratio < 0 else ""))
             continue
-        if abs(ratio - 1.0) > 0.05:
+        if abs(ratio - 1.0) > INERTIAL_CALIBRATE:
             _warn(lap, f"lap {lap.number}: {what} is {ratio:.2f} times the GPS curvature: calibrated to the GPS "
                        f"for the circuit (sensor mounting or scale)")
+        else:
+            ratio = 1.0   # within what the GPS can tell: the sensor's own scale is the better one
         kept.append((arc, kappa / ratio, weight * ratio ** 2))
     if not kept:
         return None, 0.0
