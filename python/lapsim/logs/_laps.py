@@ -21,10 +21,39 @@ Lap splitting
 
 Distance
 --------
-``Lap.data["distance"]`` integrates speed over time (trapezoid).  When the GPS track of the
-lap is good (every sample has a fix and no jump is faster than the logged speed allows) the
-integrated distance is scaled to the GPS path length (``Lap.distance_scale``); a factor more
-than 2 % away from 1 is reported in ``Lap.warnings``.  Without speed, the GPS path is used.
+``Lap.data["distance"]`` integrates speed over time (trapezoid): ``Lap.distance_source`` is
+``"speed"``.  The GPS only checks it, after smoothing: ``split_laps`` fits one smoothed line
+through the fixes of every lap of the log (see "Circuit") and compares its length with each
+lap's integrated speed (``Lap.gps_path_length``, ``Lap.gps_noise_m``).  Within
+``DISTANCE_AGREE`` (0.5 %) nothing changes.  A larger mismatch that is one factor on every lap
+and all along the lap (spread and bend under ``SCALE_CONSISTENCY``) with a usable GPS is a
+wheel-speed scale error: speed and distance are scaled by it (``Lap.distance_scale``,
+``distance_source = "speed scaled to GPS"``) and a LapsimWarning names the factor; any other
+mismatch is warned about and the distance stays from speed.  A raw GPS path is never used
+when there is speed (noise always makes it longer: 0.3 m of white noise adds 3 % at 20 Hz).
+Without speed, the raw GPS path is the distance (warned).
+
+Circuit
+-------
+``track_from_log`` builds the circuit from every lap of the session that has GPS (``laps=``
+chooses others).  The fixes (a logger that repeats the last fix between GPS updates counts each
+fix once) are placed by their fraction of the lap's integrated-speed distance, so all laps fall
+on one axis, and one closed line is smoothed through them by :func:`lapsim.track.fit_closed_line`,
+whose smoothing generalised cross-validation chooses (``gps_smoothing_m`` overrides it with an
+RMS distance); the residual gives the position noise, and fixes far off the line are dropped
+as receiver jumps.  A single lap has its end-to-start GPS drift spread over the lap.  The
+circuit's length is the smoothed line's arc length.  Its curvature is the line's, fused
+(:func:`lapsim.track.fuse_curvature`) with lat_acc / v^2 and yaw rate / v where logged: each
+channel must agree with the GPS curvature at long wavelengths (a wrong sign or unit is not
+used, a 5-25 % scale is calibrated, both warned), its samples are weighted by their noise and
+smoothed by GCV, and the blend takes long wavelengths -- the heading over the lap -- from the
+GPS alone, so the lap closes and does not drift.
+
+Plausibility gate (LapsimWarning on stderr from the CLI, or TrackError): position noise over
+``GPS_NOISE_WARN_M`` (warning) or ``GPS_NOISE_ERROR_M`` (error: no circuit); receiver jumps;
+an inertial channel that disagrees with the GPS curvature; a radius that implies more than
+``IMPLAUSIBLE_LATERAL_G`` at the logged speed; a circuit length more than 2 % from the lap
+distance; and no GPS at all (the circuit is lat_acc / v^2 alone, which does not close).
 """
 
 from __future__ import annotations
