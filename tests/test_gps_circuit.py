@@ -203,3 +203,17 @@ def test_fuji_with_added_gps_noise_compares_like_the_clean_log(tmp_path):
     assert abs(rmse_noisy - rmse_clean) < 1.0
     print(f"\nFuji clean: {l_clean:.1f} m, QSS {t_clean:.3f} s, RMSE {rmse_clean:.2f} km/h; "
           f"+0.5 m GPS noise: {l_noisy:.1f} m, QSS {t_noisy:.3f} s, RMSE {rmse_noisy:.2f} km/h")
+
+
+def test_cli_warns_when_the_given_circuit_is_longer_than_the_logged_lap(tmp_path, circuit, capsys):
+    path = tmp_path / "log.csv"
+    gps_circuit.write_log(path, circuit, white_m=0.3, seed=8)
+    track_file = tmp_path / "bigger.csv"
+    step = slice(None, None, 40)   # every 2 m
+    rows = [f"{1.02 * x:.4f},{1.02 * y:.4f}" for x, y in zip(circuit.x[:-1][step], circuit.y[:-1][step])]
+    track_file.write_text("x_m,y_m\n" + "\n".join(rows) + "\n")
+    code, out, err = run_cli(["compare", "--log", path, "--vehicle", SUPERFJ, "--track", track_file,
+                              "--report", tmp_path / "r.html"], capsys)
+    assert code == 0
+    assert re.search(r"warning: lap 2: the logged lap is 2703 m, the circuit given 275\d m \(-2\.0 %; "
+                     r"the GPS line of the log is 2703 m\)", err), err

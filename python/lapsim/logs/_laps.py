@@ -79,6 +79,7 @@ __all__ = [
     "lap_to_distance_grid",
     "track_from_log",
     "DISTANCE_MISMATCH_WARN",
+    "check_lap_against_track",
 ]
 
 #: relative difference between integrated speed and GPS path length that is reported
@@ -808,6 +809,24 @@ def _track_from_gps(session: _Session, lap: Lap, ds: float, track_name: str, rms
             where = np.interp(u, table["u_dense"], table["arc_dense"])
             elevation = elevation_profile(where[ok], z[ok], s, line_track.length)
     return Track(track_name, s, curvature, elevation, line_track.x, line_track.y, closed=True)
+
+
+#: a logged lap this much longer or shorter than a given circuit is warned about
+TRACK_LENGTH_WARN = 0.01
+
+
+def check_lap_against_track(lap: Lap, track_length: float) -> None:
+    """LapsimWarning when the lap's distance differs from a given circuit's length by over 1 %.
+
+    Comparisons rescale the distance by up to 3 % and refuse more; between 1 and 3 % the
+    numbers are made, but the speed channel's scale or the circuit file is probably off.
+    """
+    ratio = lap.length / float(track_length)
+    if abs(ratio - 1.0) > TRACK_LENGTH_WARN:
+        hint = (f"the GPS line of the log is {lap.gps_path_length:.0f} m" if lap.gps_path_length else
+                "the log has no GPS to check it")
+        _warn(lap, f"lap {lap.number}: the logged lap is {lap.length:.0f} m, the circuit given {track_length:.0f} m "
+                   f"({100 * (ratio - 1):+.1f} %; {hint}): check the --track file and the speed channel's scale")
 
 
 def _plausibility(lap: Lap, s: np.ndarray, curvature: np.ndarray, length: float) -> None:
