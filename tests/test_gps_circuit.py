@@ -217,3 +217,17 @@ def test_cli_warns_when_the_given_circuit_is_longer_than_the_logged_lap(tmp_path
     assert code == 0
     assert re.search(r"warning: lap 2: the logged lap is 2703 m, the circuit given 275\d m \(-2\.0 %; "
                      r"the GPS line of the log is 2703 m\)", err), err
+
+
+def test_gps_smoothing_override_sets_the_rms_distance(tmp_path, circuit):
+    path = tmp_path / "log.csv"
+    gps_circuit.write_log(path, circuit, gps_hz=10.0, white_m=0.5, seed=9)
+    laps = split_laps(read_log(path))
+    chosen = laps[0].session.line()
+    assert chosen.chosen_by == "gcv" and chosen.residual_rms_m == pytest.approx(0.5 * math.sqrt(2), rel=0.1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", LapsimWarning)
+        track_from_log(laps[0], gps_smoothing_m=1.5)
+    forced = laps[0].session.line(1.5)
+    assert forced.chosen_by == "rms" and forced.residual_rms_m == pytest.approx(1.5, rel=0.01)
+    assert forced.cutoff_m > 2 * chosen.cutoff_m
