@@ -15,11 +15,7 @@ import numpy as np
 import pytest
 
 from lapsim.cli import main
-from lapsim.calibrate import diagnose, track_with_log_elevation
-from lapsim.logs import read_log, split_laps, track_from_log
-from lapsim.analysis import SensorModel, synthesize, write_synthetic_log
-from lapsim.model import track_from_segments
-from lapsim.model import EXAMPLE_VEHICLE, load_vehicle
+from lapsim.model import track_from_segments, track_from_xy
 
 RNG_SEED = 20261213
 
@@ -92,6 +88,11 @@ def test_hidden_effect_is_found_on_the_circuit_of_a_noisy_gps_log(effect, base_c
 def check_hidden_effect(effect, base_car, tmp_path, gps_white_m):
     hidden, seed = draw(effect)
     circuit = diagnosis_circuit()
+    if gps_white_m is not None:
+        # the segments' curvature is the paper's rolling mean (straights at 600 m radius), which
+        # the exact arcs of its x, y do not follow; a log's circuit can only match a circuit whose
+        # curvature is its own geometry: the same arcs, as an XY line
+        circuit = track_from_xy(circuit.x, circuit.y, name="diagnosis test circuit (XY)")
     car = powerful(base_car) if effect == "traction_limit" else base_car
     driven_on = circuit
     if effect == "grade":
