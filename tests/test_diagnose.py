@@ -15,7 +15,11 @@ import numpy as np
 import pytest
 
 from lapsim.cli import main
+from lapsim.calibrate import diagnose, track_with_log_elevation
+from lapsim.logs import read_log, split_laps, track_from_log
+from lapsim.analysis import SensorModel, synthesize, write_synthetic_log
 from lapsim.model import track_from_segments, track_from_xy
+from lapsim.model import EXAMPLE_VEHICLE, load_vehicle
 
 RNG_SEED = 20261213
 

@@ -16,12 +16,12 @@ import pytest
 
 import gps_circuit
 from lapsim.cli import main
-from lapsim.compare import compare_lap
+from lapsim.analysis import compare_lap
 from lapsim.errors import LapsimWarning, TrackError
-from lapsim.logdata import read_log, split_laps, track_from_log
-from lapsim.qss import solve_qss
-from lapsim.track import Track
-from lapsim.vehicle import load_vehicle
+from lapsim.logs import read_log, split_laps, track_from_log
+from lapsim.solvers.qss import solve_qss
+from lapsim.model import Track
+from lapsim.model import load_vehicle
 
 ROOT = Path(__file__).resolve().parents[1]
 FUJI = ROOT.parent / "shared" / "data" / "aim_sfj_fuji" / "fuji_sfj_lap_1m57_476.csv"

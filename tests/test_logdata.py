@@ -594,17 +594,9 @@ class _FakeTrack:
 
 @pytest.fixture
 def fake_track_module(monkeypatch):
-    """Replace the track constructors that lapsim.logs uses, and record what they are given."""
-    calls = {}
-
-    def track_from_latlon(lat, lon, altitude_m=None, *, ds=1.0, smoothing=None, name=""):
-        calls.update(lat=np.asarray(lat), lon=np.asarray(lon), altitude=altitude_m, ds=ds, name=name)
-        return "gps-track"
-
+    """Replace the Track class that lapsim.logs builds its lat_acc-only circuit with."""
     import lapsim.logs._laps as laps_module
     monkeypatch.setattr(laps_module, "Track", _FakeTrack)
-    monkeypatch.setattr(laps_module, "track_from_latlon", track_from_latlon)
-    return calls
 
 
 def test_track_from_log_gps_route(session):

@@ -80,7 +80,7 @@ def test_cli_synth_and_bad_input(tmp_path, capsys):
 @pytest.fixture(scope="module")
 def short_track():
     """A 714 m oval: the noise-model tests need GPS geometry, not a long lap."""
-    from lapsim.track import track_from_segments
+    from lapsim.model import track_from_segments
 
     return track_from_segments(["straight", "left", "straight", "left"], [200.0, np.pi * 50, 200.0, np.pi * 50],
                                [0.0, 50.0, 0.0, 50.0], name="oval")
@@ -108,7 +108,7 @@ def test_gps_rate_holds_the_last_fix_and_other_channels_keep_the_logger_rate(sho
 
 
 def test_white_and_wandering_gps_noise_are_what_was_asked(short_track, car):
-    from lapsim.track import local_tangent_plane
+    from lapsim.model import local_tangent_plane
 
     clean = synthesize(short_track, car, laps=1, seed=2, sensors=NOISELESS)
     spec = dataclasses.replace(NOISELESS, gps_white_m=1.0)

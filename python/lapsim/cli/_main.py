@@ -11,7 +11,7 @@ import json
 import sys
 import warnings
 
-from lapsim.errors import LapsimError
+from lapsim.errors import LapsimError, LapsimWarning
 
 
 def _write_outputs(outputs) -> None:
@@ -76,7 +76,7 @@ def _track_for(args, lap):
     from lapsim.model import load_track
 
     if args.track:
-        from .laps import check_lap_against_track
+        from lapsim.logs import check_lap_against_track
 
         track = load_track(args.track).resampled(args.ds)
         check_lap_against_track(lap, track.length)
@@ -269,7 +269,7 @@ def _cmd_diagnose(args) -> int:
     holdout = split_laps(read_log(args.holdout_log)) if args.holdout_log else None
     fastest = min(laps, key=lambda lap: lap.lap_time)
     if args.track:
-        from .laps import check_lap_against_track
+        from lapsim.logs import check_lap_against_track
 
         track = load_track(args.track)
         check_lap_against_track(fastest, track.length)
@@ -483,7 +483,7 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--noiseless", action="store_true", help="no sensor noise, no dropouts, an ideal driver")
     synth.add_argument("--sensors", default="default", choices=["default", "noiseless", "cheap-10hz", "gnss-25hz",
                                                                 "phone-5hz", "wheel-speed-3pct"],
-                       help="logger noise model (lapsim.synth.SENSOR_PRESETS)")
+                       help="logger noise model (lapsim.analysis.SENSOR_PRESETS)")
     synth.add_argument("--gps-white", type=float, default=None, help="white GPS position noise, m per axis")
     synth.add_argument("--gps-rate", type=float, default=None, help="GPS fix rate, Hz (other channels: 20 Hz)")
     synth.add_argument("--out", required=True, help="CSV to write")
@@ -559,8 +559,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _warning_printer(command: str, fallback):
     """showwarning that prints a LapsimWarning as one plain line on stderr, others as Python does."""
-    from .errors import LapsimWarning
-
     def show(message, category, filename, lineno, file=None, line=None):
         if issubclass(category, LapsimWarning):
             print(f"lapsim {command}: warning: {message}", file=sys.stderr)

@@ -38,12 +38,12 @@ Circuit
 ``track_from_log`` builds the circuit from every lap of the session that has GPS (``laps=``
 chooses others).  The fixes (a logger that repeats the last fix between GPS updates counts each
 fix once) are placed by their fraction of the lap's integrated-speed distance, so all laps fall
-on one axis, and one closed line is smoothed through them by :func:`lapsim.track.fit_closed_line`,
+on one axis, and one closed line is smoothed through them by :func:`lapsim.model.fit_closed_line`,
 whose smoothing generalised cross-validation chooses (``gps_smoothing_m`` overrides it with an
 RMS distance); the residual gives the position noise, and fixes far off the line are dropped
 as receiver jumps.  A single lap has its end-to-start GPS drift spread over the lap.  The
 circuit's length is the smoothed line's arc length.  Its curvature is the line's, fused
-(:func:`lapsim.track.fuse_curvature`) with lat_acc / v^2 and yaw rate / v where logged: each
+(:func:`lapsim.model.fuse_curvature`) with lat_acc / v^2 and yaw rate / v where logged: each
 channel must agree with the GPS curvature at long wavelengths (a wrong sign or unit is not
 used, a 5-25 % scale is calibrated, both warned), its samples are weighted by their noise and
 smoothed by GCV, and the blend takes long wavelengths -- the heading over the lap -- from the
@@ -59,6 +59,7 @@ distance; and no GPS at all (the circuit is lat_acc / v^2 alone, which does not 
 from __future__ import annotations
 
 import math
+import warnings as python_warnings  # lap warnings are lists named `warnings` here
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -66,8 +67,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
-from lapsim.errors import LogError
-from lapsim.model import Track
+from lapsim.errors import LapsimWarning, LogError, TrackError
+from lapsim.model import (Track, elevation_profile, fit_closed_line, fuse_curvature, local_tangent_plane,
+                          remove_lap_drift, smooth_closed_samples, track_from_line)
 
 if TYPE_CHECKING:  # pragma: no cover
     from lapsim.logs._read import Log
@@ -547,13 +549,9 @@ MIN_GPS_FRACTION = 0.8
 
 def _warn(lap: Lap, message: str) -> None:
     """Record a warning on the lap and raise it as a LapsimWarning (the CLI prints it on stderr)."""
-    import warnings
-
-    from lapsim.errors import LapsimWarning
-
     if message not in lap.warnings:
         lap.warnings.append(message)
-    warnings.warn(message, LapsimWarning, stacklevel=3)
+    python_warnings.warn(message, LapsimWarning, stacklevel=3)
 
 
 class _Session:
@@ -602,7 +600,6 @@ class _Session:
     def line(self, rms_m: float | None = None):
         """ClosedLineFit of every GPS fix, parameterised by lap distance (cached)."""
         if rms_m not in self._lines:
-            from lapsim.model._track import fit_closed_line, local_tangent_plane, remove_lap_drift
 
             entries = self.gps_laps()
             lat0, lon0 = self.origin()
@@ -631,9 +628,6 @@ def _attach_session(laps: list[Lap]) -> None:
     entries = session.gps_laps()
     if not speed_laps or not entries:
         return
-    from lapsim.errors import TrackError
-    from lapsim.model._track import track_from_line
-
     try:
         line = session.line()
         _, table = track_from_line(line, 2.0)
@@ -729,7 +723,6 @@ def _inertial_curvature(lap: Lap, session: _Session, line, table, s: np.ndarray,
     scale; warned above 5 %).  The samples of the channels kept are smoothed together by a
     weighted periodic spline whose smoothing GCV chooses.  Returns (curvature or None, psd).
     """
-    from lapsim.model._track import smooth_closed_samples
 
     h = float(s[1] - s[0])
     length = h * s.size
@@ -776,9 +769,6 @@ def _lowpass(values: np.ndarray, h: float, wavelength: float) -> np.ndarray:
 
 
 def _track_from_gps(session: _Session, lap: Lap, ds: float, track_name: str, rms_m: float | None) -> "Track":
-    from lapsim.errors import TrackError
-    from lapsim.model._track import Track, elevation_profile, fuse_curvature, track_from_line
-
     src = _name(lap.source)
     line = session.line(rms_m)
     if line.noise_m > GPS_NOISE_ERROR_M:
