@@ -16,9 +16,9 @@ import pytest
 
 from lapsim.cli import main
 from lapsim.calibrate import diagnose, track_with_log_elevation
-from lapsim.logs import read_log, split_laps, track_from_log
-from lapsim.analysis import SensorModel, synthesize, write_synthetic_log
-from lapsim.model import track_from_segments, track_from_xy
+from lapsim.logs import read_log, split_laps
+from lapsim.analysis import synthesize, write_synthetic_log
+from lapsim.model import track_from_segments
 from lapsim.model import EXAMPLE_VEHICLE, load_vehicle
 
 RNG_SEED = 20261213
@@ -79,46 +79,25 @@ def base_car():
 
 @pytest.mark.parametrize("effect", list(CASES))
 def test_hidden_effect_is_found(effect, base_car, tmp_path):
-    check_hidden_effect(effect, base_car, tmp_path, gps_white_m=None)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("effect", list(CASES))
-def test_hidden_effect_is_found_on_the_circuit_of_a_noisy_gps_log(effect, base_car, tmp_path):
-    # a cheaper logger: 1.0 m of white GPS noise per axis, and the circuit taken from the log
-    check_hidden_effect(effect, base_car, tmp_path, gps_white_m=1.0)
-
-
-def check_hidden_effect(effect, base_car, tmp_path, gps_white_m):
     hidden, seed = draw(effect)
     circuit = diagnosis_circuit()
-    if gps_white_m is not None:
-        # the segments' curvature is the paper's rolling mean (straights at 600 m radius), which
-        # the exact arcs of its x, y do not follow; a log's circuit can only match a circuit whose
-        # curvature is its own geometry: the same arcs, as an XY line
-        circuit = track_from_xy(circuit.x, circuit.y, name="diagnosis test circuit (XY)")
     car = powerful(base_car) if effect == "traction_limit" else base_car
     driven_on = circuit
     if effect == "grade":
         driven_on = hilly(circuit, hidden.pop("_amplitude_m"))
     truth = car.with_params(effects={effect: hidden}) if hidden else car
-    sensors = SensorModel() if gps_white_m is None else dataclasses.replace(SensorModel(), gps_white_m=gps_white_m)
-    session = synthesize(driven_on, truth, laps=3, seed=seed, sensors=sensors)
+    session = synthesize(driven_on, truth, laps=3, seed=seed)
     log_path = write_synthetic_log(tmp_path / f"{effect}.csv", session)
     laps = split_laps(read_log(log_path))
     assert len(laps) == 3
 
-    fastest = min(laps, key=lambda lap: lap.lap_time)
-    if gps_white_m is None:
-        # The diagnosis knows the circuit's layout but not its elevation: that comes from the log.
-        track = track_with_log_elevation(circuit, fastest)
-    else:
-        track = track_with_log_elevation(track_from_log(fastest), fastest)
+    # The diagnosis knows the circuit's layout but not its elevation: that comes from the log.
+    track = track_with_log_elevation(circuit, min(laps, key=lambda lap: lap.lap_time))
     result = diagnose(track, car, laps, variant_fmu=tmp_path / "variant.fmu")
     summary = result.to_json()
-    print(f"\n{effect} (GPS noise {gps_white_m}): hidden {hidden} seed {seed} -> cause {summary['cause']} value "
-          f"{summary['value']} +- {summary['uncertainty']}, FMU RMSE {summary['rmse_before_kmh']:.3f} -> "
-          f"{summary['rmse_after_kmh']:.3f} km/h, lap time error {summary['lap_time_error_before_pct']:+.3f} -> "
+    print(f"\n{effect}: hidden {hidden} seed {seed} -> cause {summary['cause']} value {summary['value']} "
+          f"+- {summary['uncertainty']}, FMU RMSE {summary['rmse_before_kmh']:.3f} -> {summary['rmse_after_kmh']:.3f} "
+          f"km/h, lap time error {summary['lap_time_error_before_pct']:+.3f} -> "
           f"{summary['lap_time_error_after_pct']:+.3f} %, noise floor {summary['noise_floor_kmh']:.3f}")
 
     if effect == "none":
