@@ -3,6 +3,7 @@ synthetic measured-like logs.
 """
 
 from ._compare import (
+    MAX_LENGTH_MISMATCH,
     Comparison,
     braking_points_and_apexes,
     compare_lap,
@@ -14,6 +15,7 @@ from ._synth import NOISELESS, SENSOR_PRESETS, SensorModel, synthesize, write_sy
 
 __all__ = [
     "Comparison",
+    "MAX_LENGTH_MISMATCH",
     "NOISELESS",
     "SENSOR_PRESETS",
     "SensorModel",

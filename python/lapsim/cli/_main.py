@@ -76,10 +76,11 @@ def _track_for(args, lap):
     from lapsim.model import load_track
 
     if args.track:
+        from lapsim.analysis import MAX_LENGTH_MISMATCH
         from lapsim.logs import check_lap_against_track
 
         track = load_track(args.track).resampled(args.ds)
-        check_lap_against_track(lap, track.length)
+        check_lap_against_track(lap, track.length, refused_above=MAX_LENGTH_MISMATCH)
         return track, str(args.track)
     return track_from_log(lap, ds=args.ds), "from the log (GPS line of its laps)"
 
@@ -269,10 +270,11 @@ def _cmd_diagnose(args) -> int:
     holdout = split_laps(read_log(args.holdout_log)) if args.holdout_log else None
     fastest = min(laps, key=lambda lap: lap.lap_time)
     if args.track:
+        from lapsim.analysis import MAX_LENGTH_MISMATCH
         from lapsim.logs import check_lap_against_track
 
         track = load_track(args.track)
-        check_lap_against_track(fastest, track.length)
+        check_lap_against_track(fastest, track.length, refused_above=MAX_LENGTH_MISMATCH)
     else:
         track = track_from_log(fastest, gps_smoothing_m=args.gps_smoothing)
     track = track_with_log_elevation(track, fastest)

@@ -805,18 +805,21 @@ def _track_from_gps(session: _Session, lap: Lap, ds: float, track_name: str, rms
 TRACK_LENGTH_WARN = 0.01
 
 
-def check_lap_against_track(lap: Lap, track_length: float) -> None:
+def check_lap_against_track(lap: Lap, track_length: float, *, refused_above: float | None = None) -> None:
     """LapsimWarning when the lap's distance differs from a given circuit's length by over 1 %.
 
-    Comparisons rescale the distance by up to 3 % and refuse more; between 1 and 3 % the
-    numbers are made, but the speed channel's scale or the circuit file is probably off.
+    Comparisons rescale the distance a little and refuse a large mismatch (``refused_above``,
+    relative: no warning then, the caller's error says it); in between the numbers are made,
+    but the speed channel's scale or the circuit file is probably off.
     """
+    mismatch = abs(lap.length / float(track_length) - 1.0)
+    if mismatch <= TRACK_LENGTH_WARN or (refused_above is not None and mismatch > refused_above):
+        return
     ratio = lap.length / float(track_length)
-    if abs(ratio - 1.0) > TRACK_LENGTH_WARN:
-        hint = (f"the GPS line of the log is {lap.gps_path_length:.0f} m" if lap.gps_path_length else
-                "the log has no GPS to check it")
-        _warn(lap, f"lap {lap.number}: the logged lap is {lap.length:.0f} m, the circuit given {track_length:.0f} m "
-                   f"({100 * (ratio - 1):+.1f} %; {hint}): check the --track file and the speed channel's scale")
+    hint = (f"the GPS line of the log is {lap.gps_path_length:.0f} m" if lap.gps_path_length else
+            "the log has no GPS to check it")
+    _warn(lap, f"lap {lap.number}: the logged lap is {lap.length:.0f} m, the circuit given {track_length:.0f} m "
+               f"({100 * (ratio - 1):+.1f} %; {hint}): check the --track file and the speed channel's scale")
 
 
 def _plausibility(lap: Lap, s: np.ndarray, curvature: np.ndarray, length: float) -> None:
