@@ -3,6 +3,7 @@ corner report, the circuit fingerprint, and synthetic measured-like logs.
 """
 
 from ._compare import (
+    MAX_LENGTH_MISMATCH,
     Comparison,
     braking_points_and_apexes,
     compare_lap,
@@ -43,7 +44,8 @@ from ._circuit import (
     side_by_side,
     simulated_trace,
 )
-from ._synth import NOISELESS, SensorModel, synthesize, write_synthetic_log
+
+from ._synth import NOISELESS, SENSOR_PRESETS, SensorModel, synthesize, write_synthetic_log
 
 __all__ = [
     "BRAKE_ON_PA",
@@ -76,7 +78,9 @@ __all__ = [
     "side_by_side",
     "simulated_trace",
     "trace_measures",
+    "MAX_LENGTH_MISMATCH",
     "NOISELESS",
+    "SENSOR_PRESETS",
     "SensorModel",
     "braking_points_and_apexes",
     "compare_lap",

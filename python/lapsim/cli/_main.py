@@ -11,7 +11,7 @@ import json
 import sys
 import warnings
 
-from lapsim.errors import LapsimError
+from lapsim.errors import LapsimError, LapsimWarning
 
 
 def _write_outputs(outputs) -> None:
@@ -93,8 +93,13 @@ def _track_for(args, lap):
     from lapsim.model import load_track
 
     if args.track:
-        return load_track(args.track).resampled(args.ds), str(args.track)
-    return track_from_log(lap, ds=args.ds), "from the log (GPS path of the lap)"
+        from lapsim.analysis import MAX_LENGTH_MISMATCH
+        from lapsim.logs import check_lap_against_track
+
+        track = load_track(args.track).resampled(args.ds)
+        check_lap_against_track(lap, track.length, refused_above=MAX_LENGTH_MISMATCH)
+        return track, str(args.track)
+    return track_from_log(lap, ds=args.ds), "from the log (GPS line of its laps)"
 
 
 def _cmd_build_fmu(args) -> int:
@@ -380,7 +385,9 @@ def _parse_effects(items) -> dict:
 
 
 def _cmd_synth(args) -> int:
-    from lapsim.analysis import SensorModel, NOISELESS, synthesize, write_synthetic_log
+    import dataclasses
+
+    from lapsim.analysis import NOISELESS, SENSOR_PRESETS, synthesize, write_synthetic_log
     from lapsim.model import load_track
     from lapsim.model import load_vehicle
 
@@ -389,8 +396,12 @@ def _cmd_synth(args) -> int:
     effects = _parse_effects(args.effect)
     if effects:
         vehicle = vehicle.with_params(effects={**vehicle.effects, **effects})
-    session = synthesize(track, vehicle, laps=args.laps, seed=args.seed,
-                         sensors=NOISELESS if args.noiseless else SensorModel())
+    sensors = NOISELESS if args.noiseless else SENSOR_PRESETS[args.sensors]
+    overrides = {name: value for name, value in (("gps_white_m", args.gps_white), ("gps_rate_hz", args.gps_rate))
+                 if value is not None}
+    if overrides:
+        sensors = dataclasses.replace(sensors, **overrides)
+    session = synthesize(track, vehicle, laps=args.laps, seed=args.seed, sensors=sensors)
     write_synthetic_log(args.out, session, args.format)
     print(f"wrote {args.out}: {args.laps} laps, lap times " + ", ".join(f"{t:.3f}" for t in session.lap_times) + " s")
     return 0
@@ -415,7 +426,11 @@ def _cmd_diagnose(args) -> int:
     holdout = split_laps(read_log(args.holdout_log)) if args.holdout_log else None
     fastest = min(laps, key=lambda lap: lap.lap_time)
     if args.track:
+        from lapsim.analysis import MAX_LENGTH_MISMATCH
+        from lapsim.logs import check_lap_against_track
+
         track = load_track(args.track)
+        check_lap_against_track(fastest, track.length, refused_above=MAX_LENGTH_MISMATCH)
     else:
         track = track_from_log(fastest, gps_smoothing_m=args.gps_smoothing)
     track = track_with_log_elevation(track, fastest)
@@ -638,6 +653,11 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--seed", type=int, default=0, help="seed of the noise, dropouts and driver variability")
     synth.add_argument("--format", default="aim", choices=["aim", "motec"], help="logger export format")
     synth.add_argument("--noiseless", action="store_true", help="no sensor noise, no dropouts, an ideal driver")
+    synth.add_argument("--sensors", default="default", choices=["default", "noiseless", "cheap-10hz", "gnss-25hz",
+                                                                "phone-5hz", "wheel-speed-3pct"],
+                       help="logger noise model (lapsim.analysis.SENSOR_PRESETS)")
+    synth.add_argument("--gps-white", type=float, default=None, help="white GPS position noise, m per axis")
+    synth.add_argument("--gps-rate", type=float, default=None, help="GPS fix rate, Hz (other channels: 20 Hz)")
     synth.add_argument("--out", required=True, help="CSV to write")
     synth.set_defaults(run=_cmd_synth)
 
@@ -744,12 +764,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _warning_printer(command: str, fallback):
+    """showwarning that prints a LapsimWarning as one plain line on stderr, others as Python does."""
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, LapsimWarning):
+            print(f"lapsim {command}: warning: {message}", file=sys.stderr)
+        else:
+            fallback(message, category, filename, lineno, file, line)
+
+    return show
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("default")
+            warnings.showwarning = _warning_printer(args.command, warnings.showwarning)
             return args.run(args)
     except LapsimError as error:
         print(f"lapsim {args.command}: error: {error}", file=sys.stderr)

@@ -21,15 +21,45 @@ Lap splitting
 
 Distance
 --------
-``Lap.data["distance"]`` integrates speed over time (trapezoid).  When the GPS track of the
-lap is good (every sample has a fix and no jump is faster than the logged speed allows) the
-integrated distance is scaled to the GPS path length (``Lap.distance_scale``); a factor more
-than 2 % away from 1 is reported in ``Lap.warnings``.  Without speed, the GPS path is used.
+``Lap.data["distance"]`` integrates speed over time (trapezoid): ``Lap.distance_source`` is
+``"speed"``.  The GPS only checks it, after smoothing: ``split_laps`` fits one smoothed line
+through the fixes of every lap of the log (see "Circuit") and compares its length with each
+lap's integrated speed (``Lap.gps_path_length``, ``Lap.gps_noise_m``).  Within
+``DISTANCE_AGREE`` (0.5 %) nothing changes.  A larger mismatch that is one factor on every lap
+and all along the lap (spread and bend under ``SCALE_CONSISTENCY``) with a usable GPS is a
+wheel-speed scale error: speed and distance are scaled by it (``Lap.distance_scale``,
+``distance_source = "speed scaled to GPS"``) and a LapsimWarning names the factor; any other
+mismatch is warned about and the distance stays from speed.  A raw GPS path is never used
+when there is speed (noise always makes it longer: 0.3 m of white noise adds 3 % at 20 Hz).
+Without speed, the raw GPS path is the distance (warned).
+
+Circuit
+-------
+``track_from_log`` builds the circuit from every lap of the session that has GPS (``laps=``
+chooses others).  The fixes (a logger that repeats the last fix between GPS updates counts each
+fix once) are placed by their fraction of the lap's integrated-speed distance, so all laps fall
+on one axis, and one closed line is smoothed through them by :func:`lapsim.model.fit_closed_line`,
+whose smoothing generalised cross-validation chooses (``gps_smoothing_m`` overrides it with an
+RMS distance); the residual gives the position noise, and fixes far off the line are dropped
+as receiver jumps.  A single lap has its end-to-start GPS drift spread over the lap.  The
+circuit's length is the smoothed line's arc length.  Its curvature is the line's, fused
+(:func:`lapsim.model.fuse_curvature`) with lat_acc / v^2 and yaw rate / v where logged: each
+channel must agree with the GPS curvature at long wavelengths (a wrong sign or unit is not
+used, a 5-25 % scale is calibrated, both warned), its samples are weighted by their noise and
+smoothed by GCV, and the blend takes long wavelengths -- the heading over the lap -- from the
+GPS alone, so the lap closes and does not drift.
+
+Plausibility gate (LapsimWarning on stderr from the CLI, or TrackError): position noise over
+``GPS_NOISE_WARN_M`` (warning) or ``GPS_NOISE_ERROR_M`` (error: no circuit); receiver jumps;
+an inertial channel that disagrees with the GPS curvature; a radius that implies more than
+``IMPLAUSIBLE_LATERAL_G`` at the logged speed; a circuit length more than 2 % from the lap
+distance; and no GPS at all (the circuit is lat_acc / v^2 alone, which does not close).
 """
 
 from __future__ import annotations
 
 import math
+import warnings as python_warnings  # lap warnings are lists named `warnings` here
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -37,8 +67,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
-from lapsim.errors import LogError
-from lapsim.model import Track, track_from_latlon
+from lapsim.errors import LapsimWarning, LogError, TrackError
+from lapsim.model import (Track, elevation_profile, fit_closed_line, fuse_curvature, local_tangent_plane,
+                          remove_lap_drift, smooth_closed_samples, track_from_line)
 
 if TYPE_CHECKING:  # pragma: no cover
     from lapsim.logs._read import Log
@@ -50,6 +81,7 @@ __all__ = [
     "lap_to_distance_grid",
     "track_from_log",
     "DISTANCE_MISMATCH_WARN",
+    "check_lap_against_track",
 ]
 
 #: relative difference between integrated speed and GPS path length that is reported
@@ -124,9 +156,12 @@ class Lap:
     data: pd.DataFrame
     source: str = ""
     warnings: list[str] = field(default_factory=list)
-    distance_scale: float = 1.0              # factor applied to the integrated speed
+    distance_scale: float = 1.0              # factor applied to the integrated speed (and speed)
     integrated_distance: float | None = None  # m, trapezoid of speed, before scaling
-    gps_path_length: float | None = None     # m, None when the GPS track is missing or bad
+    gps_path_length: float | None = None     # m, length of the smoothed GPS line; None without GPS
+    distance_source: str = "speed"           # "speed", "speed scaled to GPS" or "gps"
+    gps_noise_m: float | None = None         # m per axis, estimated GPS position noise
+    session: Any = field(default=None, repr=False, compare=False)  # the laps split with this one
 
     @property
     def length(self) -> float:
@@ -245,7 +280,9 @@ def split_laps(log: "Log", *, start_finish=None, gate_width_m: float = 40.0,
             if a >= t0 - tol and b <= t1 + tol:
                 bounds.append((k + 1, a, b))
         if bounds:
-            return [_make_lap(log, num, a, b) for num, a, b in bounds]
+            laps = [_make_lap(log, num, a, b) for num, a, b in bounds]
+            _attach_session(laps)
+            return laps
         if markers:
             notes.append(f"beacon markers {', '.join(f'{m:.3f}' for m in markers)} s do not bracket "
                          f"a lap inside the data ({t0:.3f}..{t1:.3f} s); used the GPS start/finish line")
@@ -259,6 +296,7 @@ def split_laps(log: "Log", *, start_finish=None, gate_width_m: float = 40.0,
     laps = [_make_lap(log, i + 1, a, b) for i, (a, b) in enumerate(zip(crossings[:-1], crossings[1:]))]
     for lap in laps:
         lap.warnings[:0] = notes
+    _attach_session(laps)
     return laps
 
 
@@ -322,6 +360,7 @@ def _make_lap(log: "Log", number: int, ta: float, tb: float) -> Lap:
     path, why = _gps_path(data)
     integrated = None
     scale = 1.0
+    source = "speed"
     if "speed" in data:
         v = data["speed"].to_numpy(float)
         if not np.isfinite(v).all():
@@ -337,21 +376,18 @@ def _make_lap(log: "Log", number: int, ta: float, tb: float) -> Lap:
             else:
                 raise LogError(f"{_name(log.source)}: lap {number} has no valid speed samples and no GPS path")
         if v is not None:
+            # integrated speed is the lap distance; the GPS only checks it, after smoothing, in
+            # split_laps (a raw GPS path is always longer than the lap by its noise)
             steps = 0.5 * (v[1:] + v[:-1]) * np.diff(rel)
             dist = np.concatenate([[0.0], np.cumsum(steps)])
             integrated = float(dist[-1])
-            if path is not None and integrated > 0 and path[-1] > 0:
-                scale = float(path[-1] / integrated)
-                dist = dist * scale
-                if abs(scale - 1.0) > DISTANCE_MISMATCH_WARN:
-                    warnings.append(f"lap {number}: integrated speed gives {integrated:.1f} m, the GPS path "
-                                    f"{path[-1]:.1f} m; distance scaled by {scale:.4f}")
-            elif path is None:
-                warnings.append(f"lap {number}: distance from speed only ({why})")
+            source = "speed"
         else:
             dist = path
+            source = "gps"
     elif path is not None:
         dist = path
+        source = "gps"
         warnings.append(f"lap {number}: no speed channel; distance is the GPS path length")
     else:
         log.require("speed")  # names the reason when the speed column was rejected (unit...)
@@ -360,7 +396,7 @@ def _make_lap(log: "Log", number: int, ta: float, tb: float) -> Lap:
     data.insert(1, "distance", dist)
     return Lap(number=int(number), t_start=float(ta), t_end=float(tb), lap_time=float(tb - ta), data=data,
                source=log.source, warnings=warnings, distance_scale=scale, integrated_distance=integrated,
-               gps_path_length=None if path is None else float(path[-1]))
+               distance_source=source)
 
 
 # ----------------------------------------------------------------------------- distance grid
@@ -421,30 +457,40 @@ def _smooth_circular(values: np.ndarray, window: int) -> np.ndarray:
 
 
 def track_from_log(lap: Lap, ds: float = 1.0, *, name: str | None = None,
-                   smoothing_m: float = 15.0, gps_smoothing_m: float | None = None) -> "Track":
-    """A Track of the lap's path.
+                   smoothing_m: float = 15.0, gps_smoothing_m: float | None = None,
+                   laps: list[Lap] | None = None) -> "Track":
+    """The circuit of a logged lap (see the module docstring, "Circuit").
 
-    With GPS (every sample of the lap has a fix): ``lapsim.model._track.track_from_latlon`` of the lap's
-    latitude/longitude (and altitude when logged).  Without GPS: curvature = lat_acc / speed^2
-    (zero below 5 m/s, moving average over ``smoothing_m``) on a uniform grid of the lap
-    length, elevation from altitude if logged, via ``lapsim.model._track.Track``.
-    ``gps_smoothing_m`` is the spline's RMS distance from the GPS points (None: the track
-    module's default); set it near the receiver's noise level, since a line that follows the
-    noise has curvature spikes that slow every corner of the simulation.
+    Parameters
+    ----------
+    lap : Lap
+        The lap whose altitude gives the elevation, and whose session (the laps split with
+        it, unless ``laps`` is given) gives the line.
+    ds : float
+        Grid step [m].
+    name : str, optional
+        Track name (default: file stem and lap number).
+    smoothing_m : float
+        Without GPS only: moving average of lat_acc / speed^2 [m].
+    gps_smoothing_m : float, optional
+        Override of the data-chosen GPS smoothing: the RMS distance [m] of the line from the fixes.
+    laps : list of Lap, optional
+        The laps to build the line from (default: every lap of the session with GPS).
+
+    Raises
+    ------
+    LogError, TrackError
+        No channel to build a circuit from, or GPS too noisy / too jumpy for one.
     """
     src = _name(lap.source)
     ds = _check_ds(ds, src)
     track_name = name if name is not None else f"{Path(lap.source).stem or 'log'} lap {lap.number}"
+    session = _Session(list(laps)) if laps is not None else (lap.session or _Session([lap]))
+    if not any(other is lap for other in session.laps):
+        session = _Session(session.laps + [lap])
+    if session.gps_laps():
+        return _track_from_gps(session, lap, ds, track_name, gps_smoothing_m)
     data = lap.data
-    has_gps = ("latitude" in data and "longitude" in data
-               and np.isfinite(data["latitude"].to_numpy(float)).all()
-               and np.isfinite(data["longitude"].to_numpy(float)).all())
-    if has_gps:
-        altitude = None
-        if "altitude" in data and np.isfinite(data["altitude"].to_numpy(float)).all():
-            altitude = data["altitude"].to_numpy(float)
-        return track_from_latlon(data["latitude"].to_numpy(float), data["longitude"].to_numpy(float),
-                                 altitude, ds=ds, smoothing=gps_smoothing_m, name=track_name)
     missing = [c for c in ("speed", "lat_acc") if c not in data]
     if missing:
         present = ", ".join(c for c in data.columns)
@@ -465,9 +511,329 @@ def track_from_log(lap: Lap, ds: float = 1.0, *, name: str | None = None,
     with np.errstate(divide="ignore", invalid="ignore"):
         kappa = np.where(v > 5.0, ay / np.maximum(v, 5.0) ** 2, 0.0)
     kappa = _smooth_circular(kappa, int(round(smoothing_m / step)) | 1)
+    heading_change = float(np.sum(kappa) * step)
+    turn = math.degrees(heading_change)
+    _warn(lap, f"lap {lap.number}: no usable GPS position in the log: the circuit is lat_acc / speed^2 "
+               f"alone (its heading turns {turn:.0f} deg over the lap; accelerometer bias and banking are not "
+               f"corrected, the line is not closed): give the circuit with --track")
     elevation = None
     if "altitude" in data:
         z = interp_column(s, d[keep], data["altitude"].to_numpy(float)[keep])
         if np.isfinite(z).all():
             elevation = z
     return Track(track_name, s, kappa, elevation)
+
+
+# ----------------------------------------------------------------------------- GPS circuit
+#: |smoothed GPS length / integrated speed - 1| within which the integrated speed is kept as it is
+DISTANCE_AGREE = 0.005
+#: a larger mismatch is corrected as a wheel-speed scale error only when it is this constant
+#: (spread of the per-lap ratios, and bend of GPS distance against speed distance along the lap)
+SCALE_CONSISTENCY = 0.004
+#: GPS position noise [m per axis] above which a circuit is doubtful / meaningless
+GPS_NOISE_WARN_M = 2.0
+GPS_NOISE_ERROR_M = 5.0
+#: below this speed [m/s] lat_acc / v^2 and yaw rate / v carry no curvature information
+INERTIAL_MIN_SPEED = 8.0
+#: lat_acc / v^2 must be this close (as a factor) to the GPS curvature to be fused with it
+INERTIAL_AGREE = (0.8, 1.25)
+#: an inertial channel off the GPS curvature by more than this factor is calibrated to it
+INERTIAL_CALIBRATE = 0.05
+#: wavelength [m] above which inertial and GPS curvature are compared (GPS noise is small there)
+CHECK_WAVELENGTH_M = 100.0
+#: implied lateral acceleration [g] that no car on a circuit reaches: a curvature glitch
+IMPLAUSIBLE_LATERAL_G = 4.0
+#: fraction of a lap's rows that must have a GPS fix for the lap to shape the line
+MIN_GPS_FRACTION = 0.8
+
+
+def _warn(lap: Lap, message: str) -> None:
+    """Record a warning on the lap and raise it as a LapsimWarning (the CLI prints it on stderr)."""
+    if message not in lap.warnings:
+        lap.warnings.append(message)
+    python_warnings.warn(message, LapsimWarning, stacklevel=3)
+
+
+class _Session:
+    """The laps split from one log, with their GPS line fitted once per smoothing choice."""
+
+    def __init__(self, laps: list[Lap]):
+        self.laps = laps
+        self._lines: dict = {}
+        self._gps: list | None = None
+        self._period: float | None = None
+
+    def gps_laps(self) -> list[tuple[Lap, np.ndarray, np.ndarray, np.ndarray]]:
+        """(lap, lap fraction, latitude, longitude) of every fix of the laps with enough GPS."""
+        if self._gps is None:
+            self._gps = []
+            for lap in self.laps:
+                data = lap.data
+                if "latitude" not in data or "longitude" not in data or lap.length <= 0:
+                    continue
+                lat = data["latitude"].to_numpy(float)
+                lon = data["longitude"].to_numpy(float)
+                fix = np.isfinite(lat) & np.isfinite(lon)
+                if fix.mean() < MIN_GPS_FRACTION:
+                    continue
+                # a logger that samples GPS slower than its other channels repeats the last fix
+                fresh = fix & np.concatenate([[True], (np.diff(lat) != 0) | (np.diff(lon) != 0)])
+                fraction = data["distance"].to_numpy(float) / lap.length
+                self._gps.append((lap, fraction[fresh], lat[fresh], lon[fresh]))
+        return self._gps
+
+    @property
+    def period(self) -> float:
+        """Reference lap length for the line's parameter: median of the laps' distances [m].
+
+        Fixed at first use, so that a later correction of the lap distances does not move the
+        parameter of a line already fitted (every lap maps to it by its fraction of the lap).
+        """
+        if self._period is None:
+            self._period = float(np.median([entry[0].length for entry in self.gps_laps()]))
+        return self._period
+
+    def origin(self) -> tuple[float, float]:
+        _, _, lat, lon = self.gps_laps()[0]
+        return float(lat[0]), float(lon[0])
+
+    def line(self, rms_m: float | None = None):
+        """ClosedLineFit of every GPS fix, parameterised by lap distance (cached)."""
+        if rms_m not in self._lines:
+
+            entries = self.gps_laps()
+            lat0, lon0 = self.origin()
+            period = self.period
+            us, xs, ys = [], [], []
+            for _, fraction, lat, lon in entries:
+                x, y = local_tangent_plane(lat, lon, lat0, lon0)
+                u = np.clip(fraction, 0.0, 1.0 - 1e-9) * period
+                if len(entries) == 1:  # laps back to back join up; a lap on its own needs closing
+                    x, y = remove_lap_drift(u, x, y, period)
+                us.append(u)
+                xs.append(x)
+                ys.append(y)
+            name = _name(self.laps[0].source)
+            self._lines[rms_m] = fit_closed_line(np.concatenate(us), np.concatenate(xs), np.concatenate(ys),
+                                                 period, rms_m=rms_m, name=name)
+        return self._lines[rms_m]
+
+
+def _attach_session(laps: list[Lap]) -> None:
+    """Link the laps to their session and check their distances against the smoothed GPS line."""
+    session = _Session(laps)
+    for lap in laps:
+        lap.session = session
+    speed_laps = [lap for lap in laps if lap.distance_source == "speed" and lap.integrated_distance]
+    entries = session.gps_laps()
+    if not speed_laps or not entries:
+        return
+    try:
+        line = session.line()
+        _, table = track_from_line(line, 2.0)
+    except TrackError as exc:
+        for lap in speed_laps:
+            lap.warnings.append(f"lap {lap.number}: distance from integrated speed, not checked against "
+                                f"the GPS ({exc})")
+        return
+    gps_length = float(table["arc_dense"][-1])
+    ratios = np.array([gps_length / lap.integrated_distance for lap in speed_laps])
+    ratio = float(np.median(ratios))
+    # a wheel-speed scale error stretches every lap, and every part of a lap, by one factor
+    stretch = table["arc_dense"] - table["u_dense"] * gps_length / session.period
+    bend = float(np.ptp(stretch)) / gps_length
+    spread = float(np.ptp(ratios))
+    consistent = (bend < SCALE_CONSISTENCY and spread < SCALE_CONSISTENCY
+                  and line.noise_m < GPS_NOISE_WARN_M)
+    numbers = ", ".join(str(lap.number) for lap in speed_laps)
+    off = [lap for lap, lap_ratio in zip(speed_laps, ratios) if abs(lap_ratio - 1.0) > DISTANCE_AGREE]
+    for lap in speed_laps:
+        lap.gps_path_length = gps_length
+        lap.gps_noise_m = line.noise_m
+    if not off:
+        return
+    integrated = ", ".join(f"{lap.integrated_distance:.1f}" for lap in off)
+    laps_text = f"lap{'s' if len(off) > 1 else ''} {', '.join(str(lap.number) for lap in off)}"
+    if consistent:
+        message = (f"{laps_text}: integrated speed gives {integrated} m, the smoothed GPS line {gps_length:.1f} m, "
+                   f"by one factor on every lap ({numbers}) and along the lap: speed and distance scaled by "
+                   f"{ratio:.4f} as a wheel-speed scale error (check the tyre circumference / speed unit)")
+        for lap in off:
+            lap.data["distance"] *= ratio
+            lap.data["speed"] *= ratio
+            lap.distance_scale = ratio
+            lap.distance_source = "speed scaled to GPS"
+    else:
+        message = (f"{laps_text}: integrated speed gives {integrated} m, the smoothed GPS line {gps_length:.1f} m "
+                   f"({100 * (ratio - 1):+.1f} %), not by one constant factor (laps differ by {100 * spread:.1f} %, "
+                   f"along the lap by {100 * bend:.1f} %): distance kept from speed; check the speed channel "
+                   f"and the GPS")
+    for lap in off[1:]:
+        lap.warnings.append(message)
+    _warn(off[0], message)
+
+
+def _inertial_samples(session: _Session, table) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Curvature samples of every lap from lat_acc / v^2 and yaw rate / v: channel -> (s, curvature, weight).
+
+    s is the position on the GPS line [m]; the weight is the inverse variance of the sample's
+    curvature (the sensor's white noise, estimated from its second differences, over v^2 or
+    v), so slow corners count less per sample than fast ones.
+    """
+    out: dict[str, list] = {}
+    for lap, _, _, _ in session.gps_laps():
+        data = lap.data
+        if "speed" not in data:
+            continue
+        v = data["speed"].to_numpy(float)
+        u = np.clip(data["distance"].to_numpy(float) / lap.length, 0.0, 1.0 - 1e-9) * session.period
+        arc = np.interp(u, table["u_dense"], table["arc_dense"])
+        moving = np.isfinite(v) & (v > INERTIAL_MIN_SPEED)
+        for channel, power in (("lat_acc", 2), ("yaw_rate", 1)):
+            if channel not in data:
+                continue
+            signal = data[channel].to_numpy(float)
+            ok = moving & np.isfinite(signal)
+            if ok.sum() < 10:
+                continue
+            second = np.diff(signal[np.isfinite(signal)], 2)   # the signal's own are far smaller
+            sigma = max(1.4826 * float(np.median(np.abs(second))) / math.sqrt(6.0), 1e-3)
+            out.setdefault(channel, []).append((arc[ok], signal[ok] / v[ok] ** power,
+                                                v[ok] ** (2 * power) / sigma ** 2))
+    return {c: tuple(np.concatenate(part) for part in zip(*pieces)) for c, pieces in out.items()}
+
+
+def _binned(arc: np.ndarray, values: np.ndarray, weights: np.ndarray, h: float, n: int):
+    """Weighted mean of the samples in each grid cell (NaN where none) and the cells' total weight."""
+    cells = np.rint(arc / h).astype(int) % n
+    total = np.bincount(cells, weights, n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(total > 0, np.bincount(cells, weights * values, n) / total, np.nan), total
+
+
+_CHANNEL_TEXT = {"lat_acc": "lat_acc / speed^2", "yaw_rate": "yaw rate / speed"}
+
+
+def _inertial_curvature(lap: Lap, session: _Session, line, table, s: np.ndarray, k_line: np.ndarray):
+    """Inertial curvature on s that agrees with the GPS line, and its noise spectral density.
+
+    Each channel is compared with the GPS curvature at wavelengths over ~100 m (the channel
+    filtered as the GPS line is): a channel off by more than INERTIAL_AGREE is not used (a
+    warning names the factor); one within it is calibrated to the GPS (a mounting or unit
+    scale; warned above 5 %).  The samples of the channels kept are smoothed together by a
+    weighted periodic spline whose smoothing GCV chooses.  Returns (curvature or None, psd).
+    """
+
+    h = float(s[1] - s[0])
+    length = h * s.size
+    kept = []
+    reference = _lowpass(k_line, h, CHECK_WAVELENGTH_M)
+    for channel, (arc, kappa, weight) in _inertial_samples(session, table).items():
+        binned, _ = _binned(arc, kappa, weight, h, s.size)
+        has = np.isfinite(binned)
+        if has.sum() < 10:
+            continue
+        filled = np.interp(s, s[has], binned[has], period=length)   # cells between samples
+        seen = _lowpass(_lowpass(filled, h, line.cutoff_m), h, CHECK_WAVELENGTH_M)
+        # the GPS curvature is the noisier of the two: regress it on the channel (not the reverse,
+        # which would shrink the factor by the GPS noise)
+        ratio = float(np.sum(seen ** 2) / np.sum(reference * seen)) if np.sum(reference * seen) > 0 else \
+            float(np.sum(reference * seen) / max(np.sum(reference ** 2), 1e-30))
+        what = _CHANNEL_TEXT[channel]
+        if not INERTIAL_AGREE[0] <= ratio <= INERTIAL_AGREE[1]:
+            _warn(lap, f"lap {lap.number}: {what} is {ratio:.2f} times the GPS curvature (expected 1): not used "
+                       f"for the circuit; check the channel's sign and unit"
+                       + (" (AiM logs it positive to the right)" if ratio < 0 else ""))
+            continue
+        if abs(ratio - 1.0) > INERTIAL_CALIBRATE:
+            _warn(lap, f"lap {lap.number}: {what} is {ratio:.2f} times the GPS curvature: calibrated to the GPS "
+                       f"for the circuit (sensor mounting or scale)")
+        else:
+            ratio = 1.0   # within what the GPS can tell: the sensor's own scale is the better one
+        kept.append((arc, kappa / ratio, weight * ratio ** 2))
+    if not kept:
+        return None, 0.0
+    arc, kappa, weight = (np.concatenate(part) for part in zip(*kept))
+    nodes, _ = smooth_closed_samples(arc, kappa, weight, length)
+    smoothed = np.interp(s, np.arange(nodes.size) * (length / nodes.size), nodes, period=length)
+    _, cell_weight = _binned(arc, kappa, weight, h, s.size)
+    psd_cells = h / cell_weight[cell_weight > 0]
+    corners = (np.abs(k_line) > 1.0 / 150.0)[cell_weight > 0]
+    psd = float(np.median(psd_cells[corners] if corners.sum() > 10 else psd_cells))
+    return smoothed, psd
+
+
+def _lowpass(values: np.ndarray, h: float, wavelength: float) -> np.ndarray:
+    w = 2.0 * np.pi * np.fft.rfftfreq(values.size, h)
+    return np.fft.irfft(np.fft.rfft(values) / (1.0 + (w * wavelength / (2 * np.pi)) ** 4), n=values.size)
+
+
+def _track_from_gps(session: _Session, lap: Lap, ds: float, track_name: str, rms_m: float | None) -> "Track":
+    src = _name(lap.source)
+    line = session.line(rms_m)
+    if line.noise_m > GPS_NOISE_ERROR_M:
+        raise TrackError(f"{src}: GPS positions scatter {line.noise_m:.1f} m per axis around the smoothed line "
+                         f"(a usable receiver: under {GPS_NOISE_WARN_M:.0f} m): no circuit from this GPS; "
+                         f"give the circuit with --track")
+    if line.noise_m > GPS_NOISE_WARN_M:
+        _warn(lap, f"lap {lap.number}: GPS position noise {line.noise_m:.1f} m per axis (usually under "
+                   f"{GPS_NOISE_WARN_M:.0f} m): apexes of the circuit are doubtful; prefer --track")
+    if line.outliers:
+        _warn(lap, f"lap {lap.number}: {line.outliers} GPS fixes up to {line.largest_outlier_m:.0f} m off the "
+                   f"line dropped as receiver jumps; check the GPS antenna/fix if this is frequent")
+    line_track, table = track_from_line(line, ds, name=track_name)
+    s, k_line = line_track.s, line_track.curvature
+    curvature = k_line
+    k_in, psd = _inertial_curvature(lap, session, line, table, s, k_line)
+    if k_in is not None:
+        line_psd = line.noise_m ** 2 * line.period / max(line.points, 1)
+        curvature, _ = fuse_curvature(s, k_line, line.cutoff_m, line_psd, k_in, psd)
+    _plausibility(lap, s, curvature, line_track.length)
+    elevation = None
+    data = lap.data
+    if "altitude" in data:
+        z = data["altitude"].to_numpy(float)
+        ok = np.isfinite(z)
+        if ok.sum() >= 10:
+            u = np.clip(data["distance"].to_numpy(float) / lap.length, 0.0, 1.0 - 1e-9) * session.period
+            where = np.interp(u, table["u_dense"], table["arc_dense"])
+            elevation = elevation_profile(where[ok], z[ok], s, line_track.length)
+    return Track(track_name, s, curvature, elevation, line_track.x, line_track.y, closed=True)
+
+
+#: a logged lap this much longer or shorter than a given circuit is warned about
+TRACK_LENGTH_WARN = 0.01
+
+
+def check_lap_against_track(lap: Lap, track_length: float, *, refused_above: float | None = None) -> None:
+    """LapsimWarning when the lap's distance differs from a given circuit's length by over 1 %.
+
+    Comparisons rescale the distance a little and refuse a large mismatch (``refused_above``,
+    relative: no warning then, the caller's error says it); in between the numbers are made,
+    but the speed channel's scale or the circuit file is probably off.
+    """
+    mismatch = abs(lap.length / float(track_length) - 1.0)
+    if mismatch <= TRACK_LENGTH_WARN or (refused_above is not None and mismatch > refused_above):
+        return
+    ratio = lap.length / float(track_length)
+    hint = (f"the GPS line of the log is {lap.gps_path_length:.0f} m" if lap.gps_path_length else
+            "the log has no GPS to check it")
+    _warn(lap, f"lap {lap.number}: the logged lap is {lap.length:.0f} m, the circuit given {track_length:.0f} m "
+               f"({100 * (ratio - 1):+.1f} %; {hint}): check the --track file and the speed channel's scale")
+
+
+def _plausibility(lap: Lap, s: np.ndarray, curvature: np.ndarray, length: float) -> None:
+    """Warnings for a circuit from a log that cannot be right (see the module docstring)."""
+    if "speed" in lap.data:
+        v = interp_column(s * lap.length / length, lap.data["distance"].to_numpy(float),
+                          lap.data["speed"].to_numpy(float))
+        g_lat = np.where(np.isfinite(v), v, 0.0) ** 2 * np.abs(curvature) / 9.80665
+        worst = int(np.argmax(g_lat))
+        if g_lat[worst] > IMPLAUSIBLE_LATERAL_G:
+            _warn(lap, f"lap {lap.number}: the circuit has a {1 / abs(curvature[worst]):.1f} m radius at "
+                       f"{s[worst]:.0f} m where the car does {v[worst] * 3.6:.0f} km/h ({g_lat[worst]:.1f} g): "
+                       f"a GPS glitch; raise --gps-smoothing or give --track")
+    if lap.distance_source != "gps" and abs(length / lap.length - 1.0) > DISTANCE_MISMATCH_WARN:
+        _warn(lap, f"lap {lap.number}: the circuit from the GPS is {length:.0f} m, the lap's distance "
+                   f"{lap.length:.0f} m ({100 * (length / lap.length - 1):+.1f} %): check the speed channel "
+                   f"(unit, wheel scale) or the GPS")
