@@ -412,7 +412,7 @@ def _sector_folds(lap, track, folds: int = 3):
 def _fmu_check(track, base_vehicle, extended_vehicle, laps, variant_path) -> tuple[dict, Path | None]:
     """Driver lap through the FMU before (base) and after (extended), against the held-out laps."""
     from lapsim.solvers.fmu import CarFmu
-    from lapsim.solvers.fmu._driver import checked_fmu_lap
+    from lapsim.solvers.fmu import checked_fmu_lap
 
     variant = None
     fmu = None

@@ -560,7 +560,7 @@ def lap_check(track, vehicle, lap, method: str = "qss", *, ds: float = 1.0) -> d
     from lapsim.analysis import compare_lap
 
     if method == "fmu":
-        from lapsim.solvers.fmu._driver import checked_fmu_lap
+        from lapsim.solvers.fmu import checked_fmu_lap
 
         simulated = checked_fmu_lap(track, vehicle)   # > 1 % from QSS: an error, not a figure
     else:

@@ -1,5 +1,6 @@
 """The car and the circuit: the validated vehicle file (TOML) with its one table of effect
-parameters and bounds, and the track (centre line, curvature, elevation).
+parameters and bounds, the powertrain rule (full-load force per gear, limiter, gear choice),
+and the track (centre line, curvature, elevation).
 """
 
 from ._vehicle import (
@@ -15,6 +16,21 @@ from ._vehicle import (
     save_vehicle,
     vehicle_from_dict,
     vehicle_to_dict,
+)
+from ._powertrain import (
+    LIMITER_BAND_PARAMETER,
+    GearRule,
+    allowed_gears,
+    best_gear,
+    engine_speed_in_gear,
+    full_load_envelope,
+    full_load_force,
+    gear_forces,
+    gear_torques,
+    limiter_band,
+    select_gear,
+    upshift_speed,
+    wheel_force,
 )
 from ._track import (
     EXAMPLE_TRACK,
@@ -35,6 +51,20 @@ from ._track import (
 )
 
 __all__ = [
+    "LIMITER_BAND_PARAMETER",
+    "GearRule",
+    "allowed_gears",
+    "best_gear",
+    "engine_speed_in_gear",
+    "full_load_envelope",
+    "full_load_force",
+    "gear_forces",
+    "gear_torques",
+    "limiter_band",
+    "select_gear",
+    "upshift_speed",
+    "wheel_force",
+
     "Chassis",
     "ClosedLineFit",
     "EFFECT_LIMITS",

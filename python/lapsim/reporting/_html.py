@@ -44,7 +44,7 @@ import pandas as pd
 from lapsim._io import atomic_write_bytes, atomic_write_text
 from lapsim.errors import LapsimError
 from lapsim.units import G0, KMH
-from lapsim.model._powertrain import full_load_force  # noqa: F401  (the G-G envelope's traction side; re-exported)
+from lapsim.model import full_load_force  # noqa: F401  (the G-G envelope's traction side; re-exported)
 
 DPI = 110
 

@@ -3,7 +3,7 @@
 The driver is the seed paper's: wide-open throttle until it must brake, braking that
 follows the friction-circle braking curve to reach each apex at its limit speed, and
 upshifts at the vehicle's shift speed or on entering the rev limiter's band (the gear rule
-and the full-load force are ``lapsim.model._powertrain``'s, the quasi-steady solver's, so the two
+and the full-load force are ``lapsim.model``'s powertrain rule's, the quasi-steady solver's, so the two
 solvers drive the same lap). Discrete decisions (gear, throttle, brake) live here, outside
 the FMU. A lap that stops making progress, or falls far behind the quasi-steady lap, is
 stopped with an error that says where and why (:class:`StuckLapError`).
@@ -18,10 +18,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from lapsim.model import _powertrain as powertrain
+from lapsim.model import GearRule, limiter_band  # the powertrain rule
 from lapsim.build import EXTENDED_MODEL, default_fmu_path
 from lapsim.errors import LapsimError
-from lapsim.model._powertrain import best_gear, select_gear  # noqa: F401  (the driver's gear rule)
+from lapsim.model import best_gear, select_gear  # noqa: F401  (the driver's gear rule)
 from lapsim.solvers.fmu._runtime import CarFmu, fmu_parameters
 
 if TYPE_CHECKING:
@@ -64,7 +64,7 @@ def accelerate(car: CarFmu, vehicle, duration: float = 90.0, v0: float = 0.0) ->
     """Standing start at wide-open throttle, shifting at the vehicle's shift speed."""
     rows = []
     gear = 1
-    rule = powertrain.GearRule(vehicle, powertrain.limiter_band(car.path))
+    rule = GearRule(vehicle, limiter_band(car.path))
     with car.session(fmu_parameters(vehicle), v0=v0) as session:
         steps = int(round(duration / CONTROL_STEP))
         for k in range(steps + 1):
@@ -236,7 +236,7 @@ def drive_lap(track, vehicle, fmu: CarFmu | None = None, *, v0: float | None = N
     extended = bool(vehicle.effects)
     if fmu is None:
         fmu = CarFmu(default_fmu_path(EXTENDED_MODEL) if extended else None)
-    rule = powertrain.GearRule(vehicle, powertrain.limiter_band(fmu.path))
+    rule = GearRule(vehicle, limiter_band(fmu.path))
     parameters = extended_parameters(vehicle) if extended else fmu_parameters(vehicle)
     reference = solve_qss(track, vehicle).table
     if v0 is None:

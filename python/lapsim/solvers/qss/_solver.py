@@ -36,7 +36,7 @@ Per point ``s_i`` of the track's uniform grid (step ``ds``), everything in ``q =
    Open tracks start from ``v_start`` (default: standing start) and end free (or at ``v_end``).
 5. Lap time ``sum(ds / v_mid)``, ``v_mid`` the mean of consecutive speeds; ``t`` is cumulative.
 
-The full-load force envelope comes from ``lapsim.model._powertrain`` (the rule the FMU driver uses),
+The full-load force envelope comes from ``lapsim.model``'s powertrain rule (the rule the FMU driver uses),
 tabulated (memoised per powertrain, LRU) on a uniform grid of ``xi = (v i_f/R)^2`` (8192 nodes, linear interpolation, best gear per node), so
 the loop needs no square root and no search, and per-sample final drive / wheel radius / eta /
 torque scale only rescale it.  Rules: ``w_e = v i_g i_f / R``; a gear over the rev limit gives
@@ -94,7 +94,7 @@ import numpy as np
 import pandas as pd
 
 from . import _kernel
-from lapsim.model import _powertrain as powertrain
+from lapsim.model import gear_torques, limiter_band, upshift_speed  # the powertrain rule
 from lapsim.errors import LapsimError, TrackError, VehicleError
 from lapsim.model import EFFECT_LIMITS, EFFECT_PARAMETERS  # one table of effects and their bounds
 
@@ -358,7 +358,7 @@ def _force_table(gears: tuple, w_tab: tuple, t_tab: tuple, rev: float, shift: fl
     m = _TABLE_NODES
     dxi = xi_top / (m - 3)                        # node m-3 is the rev limit in top gear, q_cap
     u = np.sqrt(np.arange(m) * dxi)               # gearbox output speed, rad/s
-    torque, allowed = powertrain.gear_torques(u, gears, w_tab, t_tab, rev, shift, band)
+    torque, allowed = gear_torques(u, gears, w_tab, t_tab, rev, shift, band)
     force = np.where(allowed, torque, 0.0).T      # (gears, nodes)
     best = np.argmax(force, axis=0)
     g = force[best, np.arange(m)]
@@ -380,7 +380,7 @@ def _force_table_per_gear(gears: tuple, w_tab: tuple, t_tab: tuple, rev_max: flo
     m = _TABLE_NODES
     dxi = (rev_max / gears_a[-1]) ** 2 * 1.0001 / (m - 3)
     u = np.sqrt(np.arange(m) * dxi)
-    torque, _ = powertrain.gear_torques(u, gears_a, w_tab, t_tab, math.inf, math.inf, 1.0)
+    torque, _ = gear_torques(u, gears_a, w_tab, t_tab, math.inf, math.inf, 1.0)
     h = np.ascontiguousarray(torque.T)
     hs = np.zeros_like(h)
     hs[:, :-1] = np.diff(h, axis=1)
@@ -448,7 +448,7 @@ class _Setup:
         gears = np.asarray(vehicle.gear_ratios, dtype=float)
         self.gears = gears
         self.gr2 = gears * gears
-        self.band = powertrain.limiter_band()
+        self.band = limiter_band()
         key = (tuple(vehicle.gear_ratios), tuple(vehicle.engine_speed_table), tuple(vehicle.engine_torque_table))
         if not self.per_gear:
             tabs = [_force_table(*key, float(r), float(vehicle.shift_speed), self.band) for r in revs]
@@ -618,7 +618,7 @@ def _table(su: _Setup, q: np.ndarray, engaged: list | None = None) -> pd.DataFra
     # may sit one cell off a shift point)
     ifr = float(su.i_f) / float(su.radius)
     veh = su.vehicle
-    torque, allowed = powertrain.gear_torques(v * ifr, su.gears, veh.engine_speed_table, veh.engine_torque_table,
+    torque, allowed = gear_torques(v * ifr, su.gears, veh.engine_speed_table, veh.engine_torque_table,
                                               float(su.rev), float(veh.shift_speed), su.band)
     torque = np.where(allowed, torque, -1.0)
     gi = np.argmax(torque, axis=1)
@@ -670,7 +670,7 @@ def _kernel_inputs(su: _Setup) -> tuple:
         put(k.XSCALE, su.xscale)
         put(k.IFR2, su.ifr * su.ifr)
         put(k.REV2_TOP, su.rev_all ** 2)
-        put(k.CAP2_LOW, powertrain.upshift_speed(float(su.vehicle.shift_speed), su.rev_all, su.band) ** 2)
+        put(k.CAP2_LOW, upshift_speed(float(su.vehicle.shift_speed), su.rev_all, su.band) ** 2)
         G, S, GEAR = empty, empty, np.zeros(1, dtype=np.intp)
         H, HS = su.H, su.HS
     else:
