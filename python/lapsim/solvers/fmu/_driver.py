@@ -339,7 +339,7 @@ def checked_fmu_lap(track, vehicle, fmu: CarFmu | None = None, *,
     (relative), and :class:`StuckLapError` when the driver gets stuck: a check that fails is
     reported as a failure, never as a figure.
     """
-    from .qss import solve_qss
+    from lapsim.solvers.qss import solve_qss
 
     fmu_lap = drive_lap(track, vehicle, fmu)
     qss_lap = solve_qss(track, vehicle, v_start=None if track.closed else 0.0)
