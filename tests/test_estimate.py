@@ -449,10 +449,10 @@ def test_cli_real_fuji_super_fj_lap(tmp_path, capsys):
 
 def test_bench_script_runs(tmp_path):
     env = {**os.environ, "LAPSIM_CACHE_DIR": str(tmp_path)}
-    res = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_estimate"), "--sizes", "200"],
-                         capture_output=True, text=True, env=env, timeout=300)
+    res = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_estimate"), "--samples", "200",
+                          "--repeat", "1"], capture_output=True, text=True, env=env, timeout=600)
     assert res.returncode == 0, res.stderr
-    assert "evaluate" in res.stdout and "200" in res.stdout
+    assert "Monte Carlo, 200 laps" in res.stdout and "estimate end to end" in res.stdout
 
 
 def test_olhs_is_an_exact_latin_hypercube_as_even_as_random_cd(tmp_path):
