@@ -27,7 +27,8 @@ from ._estimate import (
     train_test_checks,
 )
 from ._lsq import Covariance, correlation_length, covariance, fd_jacobian
-from ._diagnose import candidates_figure, diagnose, diagnosis_html, laps_on_grid, track_with_log_elevation
+from ._diagnose import diagnose, laps_on_grid, track_with_log_elevation
+from ._diagnose_report import candidates_figure, diagnosis_html
 
 __all__ = [
     "DEFAULT_PARAMS",
