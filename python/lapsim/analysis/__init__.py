@@ -1,5 +1,6 @@
 """Simulation against logs: the comparison by distance (RMSE, sector deltas, markers), the
-corner report, the circuit fingerprint, and synthetic measured-like logs.
+corner report, the circuit fingerprint, the grip envelope by speed band, and synthetic
+measured-like logs.
 """
 
 from ._compare import (
@@ -43,6 +44,7 @@ from ._circuit import (
     side_by_side,
     simulated_trace,
 )
+from ._envelope import grip_envelope, speed_band_edges, weighted_quantile
 from ._synth import NOISELESS, SensorModel, synthesize, write_synthetic_log
 
 __all__ = [
@@ -80,9 +82,12 @@ __all__ = [
     "SensorModel",
     "braking_points_and_apexes",
     "compare_lap",
+    "grip_envelope",
     "measured_on_grid",
+    "speed_band_edges",
     "speed_rmse_batch",
     "synthesize",
     "weighted_rmse",
+    "weighted_quantile",
     "write_synthetic_log",
 ]

@@ -1,22 +1,32 @@
-"""Diagnosis: what the simulation gets wrong, which effect explains it, and the gain.
+"""Diagnosis: what the simulation gets wrong, which effects explain it, and the gain.
 
 1. Calibrate the base model on the training lap: friction coefficient and drag coefficient
    by least squares on the time-weighted speed residual (the estimation issue's cost).
    The driveline efficiency stays as given: it scales the thrust exactly like a wrong
    torque curve (``power_loss``), so fitting both would make that effect unfindable.
-2. Break the residual down by phase (braking, apex, traction, straight) and by place.
-3. For every candidate effect (the effect names of ``lapsim.model._vehicle``), fit its parameter
-   together with the two base parameters, and score it on held-out data: the other laps
-   of the log (or of ``--holdout-log``), or, with a single lap, the sectors left out of
-   the fit (cross-validation by sector).
-4. Name the cause: the candidate with the lowest held-out error, if its gain over the base
-   model is significant: at least ``MIN_GAIN`` of the base error, and larger than the
-   spread of the gain across the held-out laps. A bigger model must earn its parameter.
-   ``none`` when the base model is already at the noise floor (the lap-to-lap scatter of
-   the measured laps themselves), ``unexplained`` when it is not and no candidate helps.
-5. Write the extended vehicle file, build the matching FMU variant (ExtendedCar with the
-   fitted values as its defaults), and rerun the FMU driver lap: speed RMSE and lap time
-   error before -> after on the held-out laps.
+2. The candidates are the effects of the effect table (``lapsim.model.EFFECT_PARAMETERS``):
+   each with the fit range of its parameters (:data:`FIT_RANGES`, or a rule by the
+   parameter's name for friction and exponent parameters); an effect with a parameter that
+   has neither is listed as not fitted, with the reason.
+3. Forward selection, scored on held-out data: the other laps of the log (or of
+   ``--holdout-log``), or, with a single lap, the sectors left out of the fit
+   (cross-validation by sector). In each round every remaining candidate is fitted together
+   with the base parameters and the effects already chosen (started from their values); the
+   one with the lowest held-out error is added if its gain over the current model, mean over
+   the held-out laps, is at least ``1 - (1 - GAIN_PER_PARAMETER)^k`` for its ``k`` new
+   parameters and larger than twice the spread of the gain across the held-out laps. A bigger
+   model must earn each parameter. The selection stops when no candidate earns its
+   parameters, after ``MAX_EFFECTS`` effects, or when the current model's held-out error is
+   within ``NOISE_FACTOR`` of the noise floor (the lap-to-lap scatter of the measured laps
+   themselves): there is nothing left to explain. The first round (every candidate alone) is
+   kept as the candidates table.
+4. The answer: ``cause`` is the name of the one effect chosen, the list of names when several
+   are, ``none`` when the base model is already at the noise floor, ``unexplained`` when it is
+   not and no candidate earns its parameters. ``steps`` gives each round's gain.
+5. The residual by phase (braking, apex, traction, straight) before and after, on the
+   training lap and on the first held-out lap; write the extended vehicle file, build the
+   matching FMU variant (ExtendedCar with the fitted values as its defaults), and rerun the
+   FMU driver lap: speed RMSE and lap time error before -> after on the held-out laps.
 
 The fits use the quasi-steady solver (milliseconds per lap, and a whole finite-difference
 Jacobian is one vectorised ``qss_batch`` call); the FMU runs only for the final check.
@@ -32,15 +42,38 @@ from pathlib import Path
 
 import numpy as np
 
-from lapsim.analysis import compare_lap, measured_on_grid, weighted_rmse
+from lapsim.analysis import compare_lap, grip_envelope, measured_on_grid, speed_band_edges, weighted_rmse
 from lapsim.calibrate import _lsq as lsq
 from lapsim.errors import LapsimError
-from lapsim.solvers.qss import qss_batch
+from lapsim.model import EFFECT_PARAMETERS
+from lapsim.solvers.qss import qss_batch, solve_qss
 from lapsim.units import KMH
 
+LOG_ACCEL_SMOOTHING_S = 0.5  # logged accelerations are averaged over this before their envelope
+
 BASE_PARAMETERS = ("friction_coefficient", "drag_coefficient")
-MIN_GAIN = 0.25  # a candidate must cut the held-out RMSE by at least this fraction
-NOISE_FACTOR = 1.6  # base held-out RMSE within this factor of the noise floor: nothing to explain
+GAIN_PER_PARAMETER = 0.10  # each new parameter must cut the current held-out RMSE by this fraction
+NOISE_FACTOR = 1.6  # held-out RMSE within this factor of the noise floor: nothing (more) to explain
+MAX_EFFECTS = 4     # forward selection stops after this many effects
+
+# "effect.parameter" -> (start, low, high, fit log10 of it). Stiffness-like quantities that span
+# decades are fitted in log10.
+FIT_RANGES: dict[str, tuple[float, float, float, bool]] = {
+    "downforce.cl_a_m2": (0.3, 0.0, 8.0, False),
+    "cornering_drag.cornering_stiffness_n_per_rad": (3e5, 5e3, 1e8, True),
+    "grade.elevation_scale": (0.5, 0.0, 3.0, False),
+    "traction_limit.cg_height_m": (0.4, 0.02, 2.5, False),
+    "rotating_inertia.engine_inertia_kg_m2": (0.05, 0.0, 3.0, False),
+    "wind.speed_m_s": (2.0, 0.0, 30.0, False),
+    "wind.direction_deg": (0.0, -360.0, 360.0, False),
+    "shift_time.shift_time_s": (0.1, 0.0, 1.5, False),
+    "power_loss.torque_scale": (0.95, 0.3, 1.5, False),
+}
+# Effect parameters held at a value rather than fitted: the wheels' inertia is not separable from
+# the engine's on one lap (both add mass in acceleration), so the engine's carries both.
+HELD: dict[str, float] = {"rotating_inertia.wheel_inertia_kg_m2": 0.0}
+# The parameter named in the answer, when an effect has several fitted ones.
+REPORTED = {"wind": "speed_m_s"}
 
 
 @dataclass(frozen=True)
@@ -75,19 +108,43 @@ class Candidate:
         return None
 
 
-CANDIDATES = (
-    Candidate("downforce", (Parameter("downforce.cl_a_m2", 0.3, 0.0, 8.0),), "cl_a_m2"),
-    Candidate("cornering_drag", (Parameter("cornering_drag.cornering_stiffness_n_per_rad", 3e5, 5e3, 1e8, log=True),),
-              "cornering_stiffness_n_per_rad"),
-    Candidate("grade", (Parameter("grade.elevation_scale", 0.5, 0.0, 3.0),), "elevation_scale"),
-    Candidate("traction_limit", (Parameter("traction_limit.cg_height_m", 0.4, 0.02, 2.5),), "cg_height_m"),
-    Candidate("rotating_inertia", (Parameter("rotating_inertia.engine_inertia_kg_m2", 0.05, 0.0, 3.0),),
-              "engine_inertia_kg_m2"),
-    Candidate("wind", (Parameter("wind.speed_m_s", 2.0, 0.0, 30.0), Parameter("wind.direction_deg", 0.0, -360.0, 360.0)),
-              "speed_m_s"),
-    Candidate("shift_time", (Parameter("shift_time.shift_time_s", 0.1, 0.0, 1.5),), "shift_time_s"),
-    Candidate("power_loss", (Parameter("power_loss.torque_scale", 0.95, 0.3, 1.5),), "torque_scale"),
-)
+def _range_by_name(key: str, vehicle) -> tuple[float, float, float, bool] | None:
+    """Fit range of an effect parameter not in FIT_RANGES, from what its name says it is.
+
+    A friction coefficient (``mu...`` or ``...friction...``) starts at the vehicle's and spans the
+    range of road tyres to slicks with downforce; an exponent (friction ellipse or load
+    sensitivity shape) spans 1 (diamond) to 6 (nearly a box).
+    """
+    name = key.split(".", 1)[1]
+    if name.startswith("mu") or "friction" in name:
+        return (float(vehicle.friction_coefficient), 0.3, 3.0, False)
+    if "exponent" in name:
+        return (2.0, 1.0, 6.0, False)
+    return None
+
+
+def candidates(vehicle) -> tuple[list[Candidate], dict[str, str]]:
+    """The candidate effects of the effect table, and those without a fit range (with the reason)."""
+    out, skipped = [], {}
+    for effect, names in EFFECT_PARAMETERS.items():
+        parameters, missing = [], []
+        for name in names:
+            key = f"{effect}.{name}"
+            if key in HELD:
+                continue
+            spec = FIT_RANGES.get(key) or _range_by_name(key, vehicle)
+            if spec is None:
+                missing.append(key)
+                continue
+            parameters.append(Parameter(key, *spec))
+        if missing:
+            skipped[effect] = f"no fit range for {', '.join(missing)}"
+        elif parameters:
+            reported = REPORTED.get(effect, parameters[0].key.split(".", 1)[1])
+            out.append(Candidate(effect, tuple(parameters), reported))
+    return out, skipped
+
+
 _BASE = {
     "friction_coefficient": Parameter("friction_coefficient", 1.0, 0.3, 3.0),
     "drag_coefficient": Parameter("drag_coefficient", 0.4, 0.05, 2.0),
@@ -106,13 +163,14 @@ class Measured:
 
 @dataclass
 class Fit:
-    effect: str
+    effect: str                 # the effect this fit added ("base" for the calibrated base model)
     values: dict[str, float]
     uncertainty: dict[str, float]
     train_rmse_kmh: float
     holdout_rmse_kmh: list[float]
     vehicle: object
     note: str = ""
+    effects: tuple[str, ...] = ()  # every effect in this model, in the order chosen
 
     @property
     def holdout_kmh(self) -> float:
@@ -121,9 +179,9 @@ class Fit:
 
 @dataclass
 class Diagnosis:
-    cause: str
+    cause: str | list[str]
     base: Fit
-    candidates: list[Fit]
+    candidates: list[Fit]       # the first round: every candidate alone on the base model
     skipped: dict[str, str]
     phases: list[dict]
     worst_places: list[dict]
@@ -131,28 +189,46 @@ class Diagnosis:
     fmu_check: dict = field(default_factory=dict)
     extended_vehicle: object = None
     variant_fmu: Path | None = None
+    steps: list[dict] = field(default_factory=list)   # each round of the forward selection
+    final: Fit | None = None    # the model with every chosen effect (None: nothing chosen)
+    holdout_phases: list[dict] = field(default_factory=list)
+    envelope: list[dict] = field(default_factory=list)  # G-G by speed band: log, base, extended
+    reported: dict[str, str] = field(default_factory=dict)  # effect -> its reported parameter
+
+    @property
+    def causes(self) -> list[str]:
+        """The chosen effects, in order (empty for ``none`` and ``unexplained``)."""
+        return list(self.final.effects) if self.final is not None else []
 
     @property
     def best(self) -> Fit | None:
-        return next((c for c in self.candidates if c.effect == self.cause), None)
+        """The final model with every chosen effect, or None."""
+        return self.final
 
     def to_json(self) -> dict:
-        best = self.best
-        reported = next((c.reported for c in CANDIDATES if best is not None and c.effect == best.effect), None)
-        key = f"{self.cause}.{reported}" if reported else None
+        final = self.final
+        keys = [f"{e}.{self.reported[e]}" for e in self.causes]
+        values = [final.values.get(k) for k in keys] if final else []
+        sigmas = [final.uncertainty.get(k) for k in keys] if final else []
+        one = len(keys) == 1
         out = {
             "cause": self.cause,
-            "parameter": key,
-            "value": best.values.get(key) if best else None,
-            "uncertainty": best.uncertainty.get(key) if best else None,
+            "parameter": (keys[0] if one else keys) if keys else None,
+            "value": (values[0] if one else values) if keys else None,
+            "uncertainty": (sigmas[0] if one else sigmas) if keys else None,
             "rmse_before_kmh": self.fmu_check.get("rmse_before_kmh"),
             "rmse_after_kmh": self.fmu_check.get("rmse_after_kmh"),
             "lap_time_error_before_pct": self.fmu_check.get("lap_time_error_before_pct"),
             "lap_time_error_after_pct": self.fmu_check.get("lap_time_error_after_pct"),
             "qss_holdout_rmse_before_kmh": self.base.holdout_kmh,
-            "qss_holdout_rmse_after_kmh": best.holdout_kmh if best else self.base.holdout_kmh,
+            "qss_holdout_rmse_after_kmh": final.holdout_kmh if final else self.base.holdout_kmh,
+            "qss_train_rmse_before_kmh": self.base.train_rmse_kmh,
+            "qss_train_rmse_after_kmh": final.train_rmse_kmh if final else self.base.train_rmse_kmh,
             "noise_floor_kmh": self.noise_floor_kmh,
             "base_calibration": {"values": self.base.values, "uncertainty": self.base.uncertainty},
+            "final_model": ({"effects": list(final.effects), "values": final.values,
+                             "uncertainty": final.uncertainty} if final else None),
+            "steps": self.steps,
             "candidates": [
                 {
                     "effect": c.effect,
@@ -160,14 +236,16 @@ class Diagnosis:
                     "uncertainty": c.uncertainty,
                     "train_rmse_kmh": c.train_rmse_kmh,
                     "holdout_rmse_kmh": c.holdout_kmh,
-                    "gain": 1.0 - c.holdout_kmh / self.base.holdout_kmh if self.base.holdout_kmh > 0 else 0.0,
-                    "significant": significant(self.base, c),
+                    "gain": step_gain(self.base, c)[0],
+                    "significant": significant(self.base, c, _new_parameters(c)),
                     "note": c.note,
                 }
                 for c in self.candidates
             ],
             "skipped": self.skipped,
             "phases": self.phases,
+            "holdout_phases": self.holdout_phases,
+            "envelope": self.envelope,
             "worst_places": self.worst_places,
             "fmu_check": self.fmu_check,
             "variant_fmu": str(self.variant_fmu) if self.variant_fmu else None,
@@ -196,7 +274,7 @@ def weighted_rmse_kmh(speed, measured: Measured, mask=None) -> float:
 def fit(track, vehicle, parameters: list[Parameter], training: list[Measured]):
     """Least squares of the time-weighted speed residual over ``parameters``.
 
-    Returns the fitted values by key, their 1-sigma uncertainties and the vehicle with them.
+    Returns the fitted values by key and their 1-sigma uncertainties.
     """
     x0 = np.array([p.to_fit(p.start) for p in parameters])
     lower = np.array([p.to_fit(p.low) for p in parameters])
@@ -231,6 +309,7 @@ def _uncertainty(solution, parameters, training, track) -> dict[str, float]:
 
 
 def _apply(vehicle, values: dict[str, float]):
+    """``vehicle`` with the fitted values; an effect's held parameters at their HELD value."""
     changes, effects = {}, {k: dict(v) for k, v in vehicle.effects.items()}
     for key, value in values.items():
         if "." in key:
@@ -238,48 +317,86 @@ def _apply(vehicle, values: dict[str, float]):
             effects.setdefault(effect, {})[name] = value
         else:
             changes[key] = value
-    if "rotating_inertia" in effects:
-        effects["rotating_inertia"].setdefault("wheel_inertia_kg_m2", 0.0)
-    if "wind" in effects:
-        effects["wind"].setdefault("direction_deg", 0.0)
+    for key, value in HELD.items():
+        effect, name = key.split(".", 1)
+        if effect in effects:
+            effects[effect].setdefault(name, value)
     return vehicle.with_params(**changes, effects=effects)
 
 
-def _fit_candidate(track, vehicle, candidate: Candidate | None, training, holdout) -> Fit:
-    base = [Parameter(name, float(getattr(vehicle, name)), _BASE[name].low, _BASE[name].high)
+def _fit_model(track, vehicle, chosen: list[Candidate], new: Candidate | None, training, holdout,
+               start: dict[str, float] | None = None) -> Fit:
+    """Fit the base parameters, the ``chosen`` effects and ``new`` together on ``vehicle``.
+
+    Every parameter starts from ``start`` (the current model's fitted values) when it is there,
+    else from its candidate's start (the base parameters: from the vehicle).
+    """
+    start = start or {}
+    base = [Parameter(name, start.get(name, float(getattr(vehicle, name))), _BASE[name].low, _BASE[name].high)
             for name in BASE_PARAMETERS]
-    extra = list(candidate.parameters) if candidate else []
-    starts = [extra] if not candidate or candidate.effect != "wind" else [
-        [extra[0], Parameter(extra[1].key, d, extra[1].low, extra[1].high)] for d in (0.0, 90.0, 180.0, 270.0)]
+    known = [Parameter(p.key, start.get(p.key, p.start), p.low, p.high, p.log)
+             for c in chosen for p in c.parameters]
+    extra = list(new.parameters) if new else []
+    # wind: the fit of its direction has a local minimum per quadrant, so it starts from four
+    starts = [extra] if not new or new.effect != "wind" else [
+        [Parameter(p.key, d, p.low, p.high) if p.key == "wind.direction_deg" else p for p in extra]
+        for d in (0.0, 90.0, 180.0, 270.0)]
     best = None
-    for start in starts:
-        values, uncertainty = fit(track, vehicle, base + start, training)
+    for attempt in starts:
+        values, uncertainty = fit(track, vehicle, base + known + attempt, training)
         fitted = _apply(vehicle, values)
         speed = _speeds(track, fitted, {})[0]
         train = float(np.sqrt(np.mean([weighted_rmse_kmh(speed, m) ** 2 for m in training])))
         if best is None or train < best.train_rmse_kmh:
             held = [weighted_rmse_kmh(speed, m) for m in holdout]
-            best = Fit(candidate.effect if candidate else "base", values, uncertainty, train, held, fitted)
-    if candidate and candidate.effect == "wind":
+            best = Fit(new.effect if new else "base", values, uncertainty, train, held, fitted,
+                       effects=tuple(c.effect for c in chosen) + ((new.effect,) if new else ()))
+    if "wind.direction_deg" in best.values:
         best.values["wind.direction_deg"] = float((best.values["wind.direction_deg"] + 180.0) % 360.0 - 180.0)
     return best
 
 
-def significant(base: Fit, candidate: Fit) -> bool:
-    """Gain of at least MIN_GAIN, and larger than its spread across the held-out laps."""
-    if base.holdout_kmh <= 0:
-        return False
-    gains = 1.0 - np.array(candidate.holdout_rmse_kmh) / np.array(base.holdout_rmse_kmh)
-    spread = float(np.std(gains)) if gains.size > 1 else 0.0
-    return bool(gains.mean() >= MIN_GAIN and gains.mean() > 2.0 * spread)
+def _fit_candidate(track, vehicle, candidate: Candidate | None, training, holdout) -> Fit:
+    """One candidate alone on the base model (the first round of the selection)."""
+    return _fit_model(track, vehicle, [], candidate, training, holdout)
+
+
+def gain_threshold(new_parameters: int) -> float:
+    """The held-out gain a step with this many new parameters must reach: each must earn its share."""
+    return 1.0 - (1.0 - GAIN_PER_PARAMETER) ** max(int(new_parameters), 1)
+
+
+def _new_parameters(trial: Fit) -> int:
+    return sum(1 for key in trial.values if key.split(".", 1)[0] == trial.effect)
+
+
+def step_gain(current: Fit, trial: Fit) -> tuple[float, float]:
+    """Mean held-out gain ``1 - rmse_trial / rmse_current`` over the held-out laps, and its spread."""
+    if current.holdout_kmh <= 0:
+        return 0.0, 0.0
+    gains = 1.0 - np.array(trial.holdout_rmse_kmh) / np.maximum(np.array(current.holdout_rmse_kmh), 1e-12)
+    return float(gains.mean()), float(np.std(gains)) if gains.size > 1 else 0.0
+
+
+def significant(current: Fit, trial: Fit, new_parameters: int | None = None) -> bool:
+    """The trial's gain reaches :func:`gain_threshold` and is larger than twice its spread across the held-out laps."""
+    n = _new_parameters(trial) if new_parameters is None else new_parameters
+    gain, spread = step_gain(current, trial)
+    return bool(gain >= gain_threshold(n) and gain > 2.0 * spread)
 
 
 # --------------------------------------------------------------------------- residual breakdown
 
+PHASES = ("braking", "apex", "traction", "straight")
 
-def _phases(track, measured: Measured, speed: np.ndarray) -> tuple[list[dict], list[dict]]:
-    """Residual by driving phase and the worst 100 m windows."""
-    v = measured.speed
+
+def phase_labels(track, measured_speed: np.ndarray) -> np.ndarray:
+    """Driving phase of every grid point, from the measured speed and the track's curvature.
+
+    ``apex``: within 15 m of a speed minimum in a corner (radius under 300 m); ``braking``: the
+    measured deceleration exceeds 2 m/s^2; ``traction``: the rest of the corners; ``straight``.
+    """
+    v = measured_speed
     accel = v * np.gradient(v, track.ds)
     curved = np.abs(track.curvature) > 1.0 / 300.0
     minima = np.zeros(v.size, dtype=bool)
@@ -287,19 +404,35 @@ def _phases(track, measured: Measured, speed: np.ndarray) -> tuple[list[dict], l
     for i in np.flatnonzero((v <= np.roll(v, 1)) & (v <= np.roll(v, -1)) & curved):
         minima[max(i - window, 0): i + window + 1] = True
     braking = accel < -2.0
-    labels = np.where(minima, "apex", np.where(braking, "braking", np.where(curved, "traction", "straight")))
-    error = (speed - v) * KMH
-    phases = []
-    for name in ("braking", "apex", "traction", "straight"):
-        rows = labels == name
-        if rows.any():
-            w = measured.weights[rows]
-            phases.append({
-                "phase": name,
-                "share_of_time": float(w.sum() / measured.weights.sum()),
-                "mean_error_kmh": float(np.sum(w * error[rows]) / w.sum()),
-                "rmse_kmh": weighted_rmse(error[rows], w),
-            })
+    return np.where(minima, "apex", np.where(braking, "braking", np.where(curved, "traction", "straight")))
+
+
+def phase_table(track, measured: Measured, before: np.ndarray, after: np.ndarray | None = None) -> list[dict]:
+    """Residual by driving phase of the base model (``before``) and, if given, the extended one."""
+    labels = phase_labels(track, measured.speed)
+    rows = []
+    for name in PHASES:
+        sel = labels == name
+        if not sel.any():
+            continue
+        w = measured.weights[sel]
+        row = {"phase": name, "share_of_time": float(w.sum() / measured.weights.sum())}
+        for tag, speed in (("before", before), ("after", after)):
+            if speed is None:
+                continue
+            error = (speed[sel] - measured.speed[sel]) * KMH
+            suffix = "" if after is None else f"_{tag}"
+            row[f"mean_error_kmh{suffix}"] = float(np.sum(w * error) / w.sum())
+            row[f"rmse_kmh{suffix}"] = weighted_rmse(error, w)
+        rows.append(row)
+    return rows
+
+
+def worst_places(track, measured: Measured, speed: np.ndarray, count: int = 5) -> list[dict]:
+    """The 100 m windows with the largest mean speed error of ``speed``."""
+    labels = phase_labels(track, measured.speed)
+    error = (speed - measured.speed) * KMH
+    v = measured.speed
     size = max(int(round(100.0 / track.ds)), 1)
     windows = []
     for start in range(0, v.size - size + 1, size):
@@ -312,7 +445,46 @@ def _phases(track, measured: Measured, speed: np.ndarray) -> tuple[list[dict], l
             "phase": str(max(set(labels[part]), key=list(labels[part]).count)),
         })
     windows.sort(key=lambda row: -abs(row["mean_error_kmh"]))
-    return phases, windows[:5]
+    return windows[:count]
+
+
+def envelope_comparison(track, lap, vehicles: dict[str, object]) -> list[dict]:
+    """The G-G envelope by speed band (:func:`lapsim.analysis.grip_envelope`) of the log and of each model.
+
+    The log's ``lat_acc`` / ``lon_acc`` are averaged over ``LOG_ACCEL_SMOOTHING_S`` first (a
+    high quantile of raw accelerometer samples measures their noise); each model's is its
+    quasi-steady lap on ``track``, every grid point weighted by its time ``ds / v``. Rows:
+    ``source`` ("log" or the name given) and the band's envelope. Empty when the log has no
+    acceleration channels.
+    """
+    data = lap.data
+    if not all(c in data for c in ("lat_acc", "lon_acc", "speed", "time")):
+        return []
+    t = data["time"].to_numpy(float)
+    dt = float(np.nanmedian(np.diff(t))) if t.size > 1 else 0.0
+    if not dt > 0:
+        return []
+    width = max(int(round(LOG_ACCEL_SMOOTHING_S / dt)), 1)
+    kernel = np.ones(width) / width
+
+    def smooth(x):
+        x = data[x].to_numpy(float)
+        ok = np.isfinite(x)
+        filled = np.where(ok, x, 0.0)
+        count = np.convolve(ok.astype(float), kernel, mode="same")
+        return np.where(count > 0.5, np.convolve(filled, kernel, mode="same") / np.maximum(count, 1e-12), np.nan)
+
+    speed = data["speed"].to_numpy(float)
+    edges = speed_band_edges(np.nanmax(speed))
+    rows = [{"source": "log", **row} for row in grip_envelope(speed, smooth("lon_acc"), smooth("lat_acc"),
+                                                               np.full(speed.size, dt), edges=edges)]
+    for name, vehicle in vehicles.items():
+        table = solve_qss(track, vehicle).table
+        v = table["v"].to_numpy(float)
+        weights = track.ds / np.maximum(v, 1.0)
+        rows += [{"source": name, **row} for row in grip_envelope(v, table["a_x"].to_numpy(float),
+                                                                  table["a_y"].to_numpy(float), weights, edges=edges)]
+    return rows
 
 
 # --------------------------------------------------------------------------- the whole job
@@ -343,6 +515,57 @@ def noise_floor_kmh(measured: list[Measured]) -> float:
     return float(np.mean(values))
 
 
+def select_effects(track, vehicle, base: Fit, usable: list[Candidate], training, holdout, floor: float,
+                   say=lambda message: None) -> tuple[list[Fit], list[dict], Fit | None]:
+    """Forward selection (module docstring, step 3).
+
+    Returns the first round's fits (every candidate alone, best first), the steps (each round's
+    best trial, its gain, threshold and whether it was taken) and the final model (None if no
+    effect was taken).
+    """
+    current, chosen, steps, first_round = base, [], [], None
+    by_name = {c.effect: c for c in usable}
+    while len(chosen) < MAX_EFFECTS:
+        at_floor = floor > 0 and current.holdout_kmh <= NOISE_FACTOR * floor
+        if at_floor and first_round is not None:
+            break
+        remaining = [c for c in usable if c.effect not in current.effects]
+        if not remaining:
+            break
+        trials = []
+        for candidate in remaining:
+            say(f"round {len(chosen) + 1}: fitting {' + '.join([*current.effects, candidate.effect])}")
+            trials.append(_fit_model(track, vehicle, chosen, candidate, training, holdout, current.values))
+        trials.sort(key=lambda f: f.holdout_kmh)
+        if first_round is None:
+            first_round = trials
+        trial = trials[0]
+        new = len(by_name[trial.effect].parameters)
+        gain, spread = step_gain(current, trial)
+        taken = (not at_floor) and significant(current, trial, new)
+        steps.append({
+            "step": len(chosen) + 1,
+            "effect": trial.effect,
+            "new_parameters": new,
+            "values": {k: v for k, v in trial.values.items() if k.split(".", 1)[0] == trial.effect},
+            "holdout_rmse_before_kmh": current.holdout_kmh,
+            "holdout_rmse_after_kmh": trial.holdout_kmh,
+            "train_rmse_after_kmh": trial.train_rmse_kmh,
+            "gain": gain,
+            "gain_spread": spread,
+            "threshold": gain_threshold(new),
+            "taken": bool(taken),
+            "why_not": "" if taken else ("the model is at the noise floor" if at_floor else
+                                         f"gain {gain:.3f} below the threshold {gain_threshold(new):.3f} "
+                                         f"for {new} parameter(s), or within twice its spread {spread:.3f}"),
+        })
+        if not taken:
+            break
+        chosen.append(by_name[trial.effect])
+        current = trial
+    return first_round or [], steps, (current if chosen else None)
+
+
 def diagnose(track, vehicle, laps, holdout_laps=None, *, fmu_check: bool = True, variant_fmu=None,
              progress=None) -> Diagnosis:
     """Diagnose ``vehicle`` against the logged ``laps`` on ``track`` (see the module docstring)."""
@@ -361,35 +584,41 @@ def diagnose(track, vehicle, laps, holdout_laps=None, *, fmu_check: bool = True,
     say = progress or (lambda message: None)
     say("calibrating the base model")
     base = _fit_candidate(track, vehicle, None, training, holdout)
-    fits, skipped = [], {}
-    for candidate in CANDIDATES:
+    pool, skipped = candidates(vehicle)
+    usable = []
+    for candidate in pool:
         reason = candidate.usable(vehicle, track)
         if reason:
             skipped[candidate.effect] = reason
-            continue
-        say(f"fitting {candidate.effect}")
-        fits.append(_fit_candidate(track, base.vehicle, candidate, training, holdout))
-    fits.sort(key=lambda f: f.holdout_kmh)
+        else:
+            usable.append(candidate)
+    first_round, steps, final = select_effects(track, vehicle, base, usable, training, holdout, floor, say)
 
-    winners = [f for f in fits if significant(base, f)]
-    if winners:
-        cause = winners[0].effect
+    if final is not None:
+        cause = final.effects[0] if len(final.effects) == 1 else list(final.effects)
     elif floor > 0 and base.holdout_kmh <= NOISE_FACTOR * floor:
         cause = "none"
-    elif floor == 0 and not winners:
-        cause = "none" if base.train_rmse_kmh < 2.0 else "unexplained"
+    elif floor == 0 and base.train_rmse_kmh < 2.0:
+        cause = "none"
     else:
         cause = "unexplained"
 
+    extended = final.vehicle if final else base.vehicle
     reference = laps_on_grid(train_laps, track)[0]
-    phases, worst = _phases(track, reference, _speeds(track, base.vehicle, {})[0])
-    result = Diagnosis(cause, base, fits, skipped, phases, worst, floor)
-    best = result.best
-    result.extended_vehicle = best.vehicle if best else base.vehicle
+    before = _speeds(track, base.vehicle, {})[0]
+    after = _speeds(track, extended, {})[0]
+    phases = phase_table(track, reference, before, after)
+    held_phases = phase_table(track, holdout[0], before, after) if held_laps else []
+    result = Diagnosis(cause, base, first_round, skipped, phases, worst_places(track, reference, before), floor,
+                       steps=steps, final=final, holdout_phases=held_phases,
+                       reported={c.effect: c.reported for c in usable})
+    result.extended_vehicle = extended
+    models = {"base": base.vehicle, **({"extended": extended} if final else {})}
+    result.envelope = envelope_comparison(track, train_laps[0], models)
     if fmu_check:
         say("checking with the FMU driver lap")
         result.fmu_check, result.variant_fmu = _fmu_check(track, base.vehicle, result.extended_vehicle,
-                                                         held_laps or train_laps, variant_fmu if best else None)
+                                                         held_laps or train_laps, variant_fmu if final else None)
     return result
 
 

@@ -441,7 +441,13 @@ def _cmd_diagnose(args) -> int:
     for key in ("cause", "parameter", "value", "uncertainty", "rmse_before_kmh", "rmse_after_kmh",
                 "lap_time_error_before_pct", "lap_time_error_after_pct"):
         value = summary[key]
+        if isinstance(value, list):
+            value = ", ".join(f"{x:.4g}" if isinstance(x, float) else str(x) for x in value)
         print(f"{key}: {value:.4g}" if isinstance(value, float) else f"{key}: {value}")
+    for step in summary["steps"]:
+        print(f"step {step['step']}: {step['effect']} gain {step['gain']:.3f} (threshold {step['threshold']:.3f}) "
+              f"held-out RMSE {step['holdout_rmse_before_kmh']:.3f} -> {step['holdout_rmse_after_kmh']:.3f} km/h"
+              + ("" if step["taken"] else " not taken"))
     return 0
 
 
@@ -642,7 +648,10 @@ def build_parser() -> argparse.ArgumentParser:
     diag = commands.add_parser("diagnose", help="find what the model gets wrong, name the cause, measure the gain")
     diag.add_argument("--log", required=True, help="logger export with one or more laps")
     diag.add_argument("--vehicle", required=True, help="vehicle TOML (the base model)")
-    diag.add_argument("--track", default=None, help="circuit file (default: from the log's GPS)")
+    diag_where = diag.add_mutually_exclusive_group()
+    diag_where.add_argument("--track", default=None, help="circuit file (default: from the log's GPS)")
+    diag_where.add_argument("--track-from-log", action="store_true",
+                            help="build the circuit from the log's GPS (default)")
     diag.add_argument("--holdout-log", default=None, help="held-out laps from another log of the same circuit")
     diag.add_argument("--json", required=True, help="diagnosis JSON to write")
     diag.add_argument("--report", default=None, help="HTML report to write")
