@@ -77,6 +77,7 @@ def base_car():
     return load_vehicle(EXAMPLE_VEHICLE)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("effect", list(CASES))
 def test_hidden_effect_is_found(effect, base_car, tmp_path):
     hidden, seed = draw(effect)
@@ -103,7 +104,8 @@ def test_hidden_effect_is_found(effect, base_car, tmp_path):
     if effect == "none":
         assert summary["cause"] == "none"
         return
-    assert summary["cause"] == effect
+    assert summary["cause"] == effect  # one effect named: a string, and no second effect taken
+    assert [step["taken"] for step in summary["steps"]][:1] == [True]
     key = CASES[effect][1]
     assert summary["parameter"] == f"{effect}.{key}"
     assert summary["value"] == pytest.approx(hidden[key], rel=0.25)
@@ -112,6 +114,81 @@ def test_hidden_effect_is_found(effect, base_car, tmp_path):
     assert result.variant_fmu is not None and result.variant_fmu.is_file()
 
 
+# Pairs hidden together: both must be named (in either order), each value within 25 % and the
+# FMU RMSE gain on the held-out laps >= 50 %. The magnitudes come from the single cases' ranges,
+# drawn from their own seeded generator.
+PAIRS = [("downforce", "power_loss"), ("cornering_drag", "grade")]
+
+
+def draw_pair(pair):
+    rng = np.random.default_rng([RNG_SEED, 100 + PAIRS.index(pair)])
+    hidden = {effect: CASES[effect][0](rng) for effect in pair}
+    return hidden, int(rng.integers(0, 2**31))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("pair", PAIRS, ids=["+".join(p) for p in PAIRS])
+def test_hidden_pair_is_found(pair, base_car, tmp_path):
+    hidden, seed = draw_pair(pair)
+    circuit = diagnosis_circuit()
+    driven_on = circuit
+    if "grade" in hidden:
+        driven_on = hilly(circuit, hidden["grade"].pop("_amplitude_m"))
+    truth = base_car.with_params(effects=hidden)
+    session = synthesize(driven_on, truth, laps=3, seed=seed)
+    laps = split_laps(read_log(write_synthetic_log(tmp_path / "pair.csv", session)))
+    track = track_with_log_elevation(circuit, min(laps, key=lambda lap: lap.lap_time))
+    result = diagnose(track, base_car, laps, variant_fmu=tmp_path / "variant.fmu")
+    summary = result.to_json()
+    print(f"\n{pair}: hidden {hidden} seed {seed} -> cause {summary['cause']} values {summary['value']}, steps "
+          + "; ".join(f"{s['effect']} {s['gain']:.3f}/{s['threshold']:.3f} {s['taken']}" for s in summary["steps"])
+          + f", FMU RMSE {summary['rmse_before_kmh']:.3f} -> {summary['rmse_after_kmh']:.3f} km/h, noise floor "
+          f"{summary['noise_floor_kmh']:.3f}")
+
+    assert isinstance(summary["cause"], list) and sorted(summary["cause"]) == sorted(pair)
+    assert [s["effect"] for s in summary["steps"] if s["taken"]] == summary["cause"]
+    for effect, key, value in zip(summary["cause"], summary["parameter"], summary["value"]):
+        assert key == f"{effect}.{CASES[effect][1]}"
+        assert value == pytest.approx(hidden[effect][CASES[effect][1]], rel=0.25)
+    fitted = result.extended_vehicle.effects
+    assert set(pair) <= set(fitted)
+    gain = 1.0 - summary["rmse_after_kmh"] / summary["rmse_before_kmh"]
+    assert gain >= 0.5
+    assert result.variant_fmu is not None and result.variant_fmu.is_file()
+
+
+def test_threshold_grows_with_the_parameters():
+    from lapsim.calibrate._diagnose import GAIN_PER_PARAMETER, gain_threshold
+
+    values = [gain_threshold(k) for k in range(1, 5)]
+    assert values[0] == pytest.approx(GAIN_PER_PARAMETER)
+    assert all(b > a for a, b in zip(values, values[1:]))
+    assert gain_threshold(2) == pytest.approx(1 - (1 - GAIN_PER_PARAMETER) ** 2)
+
+
+def test_candidates_follow_the_effect_table(monkeypatch, base_car):
+    """A new effect in the table is a candidate (friction-like and exponent parameters by name);
+    one with a parameter the diagnosis has no range for is listed as not fitted, with the reason."""
+    from lapsim.calibrate import _diagnose
+
+    table = dict(_diagnose.EFFECT_PARAMETERS)
+    table["friction_ellipse"] = ("mu_lateral", "mu_braking", "mu_traction", "exponent")
+    table["mystery"] = ("flux_capacitance",)
+    monkeypatch.setattr(_diagnose, "EFFECT_PARAMETERS", table)
+    pool, skipped = _diagnose.candidates(base_car)
+    by_name = {c.effect: c for c in pool}
+    assert set(by_name) == set(table) - {"mystery"}
+    ellipse = by_name["friction_ellipse"]
+    assert [p.key.split(".")[1] for p in ellipse.parameters] == ["mu_lateral", "mu_braking", "mu_traction", "exponent"]
+    assert ellipse.parameters[0].start == pytest.approx(base_car.friction_coefficient)
+    assert ellipse.parameters[3].low >= 1.0
+    assert "flux_capacitance" in skipped["mystery"]
+    # the wheels' inertia is held, not fitted; wind fits both of its parameters
+    assert [p.key for p in by_name["rotating_inertia"].parameters] == ["rotating_inertia.engine_inertia_kg_m2"]
+    assert len(by_name["wind"].parameters) == 2 and by_name["wind"].reported == "speed_m_s"
+
+
+@pytest.mark.slow
 def test_diagnose_cli_end_to_end(tmp_path, capsys):
     from lapsim.model import EXAMPLE_TRACK
 
@@ -122,6 +199,7 @@ def test_diagnose_cli_end_to_end(tmp_path, capsys):
     report = tmp_path / "diag.html"
     assert main(["diagnose", "--log", str(log), "--vehicle", str(EXAMPLE_VEHICLE), "--track", str(EXAMPLE_TRACK),
                  "--json", str(diag), "--report", str(report), "--quiet"]) == 0
+    assert "step 1: downforce" in capsys.readouterr().out
     summary = json.loads(diag.read_text())
     for key in ("cause", "parameter", "value", "uncertainty", "rmse_before_kmh", "rmse_after_kmh",
                 "lap_time_error_before_pct", "lap_time_error_after_pct", "candidates"):
@@ -130,7 +208,17 @@ def test_diagnose_cli_end_to_end(tmp_path, capsys):
     assert [c["holdout_rmse_kmh"] for c in summary["candidates"]] == sorted(c["holdout_rmse_kmh"] for c in summary["candidates"])
     fitted = load_vehicle(summary["vehicle_file"])
     assert fitted.effects["downforce"]["cl_a_m2"] == pytest.approx(summary["value"])
-    assert report.read_text().count("data:image/png;base64") >= 2
+    page = report.read_text()
+    assert page.count("data:image/png;base64") >= 4
+    assert "Residual by phase" in page and "G-G envelope by speed band" in page
+    assert summary["steps"][0]["effect"] == "downforce" and summary["steps"][0]["taken"]
+    phases = {row["phase"]: row for row in summary["phases"]}
+    assert set(phases) <= {"braking", "apex", "traction", "straight"} and "rmse_kmh_after" in phases["apex"]
+    before = sum(r["share_of_time"] * r["rmse_kmh_before"] ** 2 for r in summary["phases"])
+    after = sum(r["share_of_time"] * r["rmse_kmh_after"] ** 2 for r in summary["phases"])
+    assert after < before
+    sources = {row["source"] for row in summary["envelope"]}
+    assert sources == {"log", "base", "extended"}
     assert tmp_path.joinpath("diag.fmu").is_file()
 
 
