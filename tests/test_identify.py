@@ -207,7 +207,10 @@ def test_downforce_shows_as_an_envelope_growing_with_v2():
     assert grip.cl_a_m2 == pytest.approx(1.5, rel=0.2)
     assert grip.intercept_g * 9.80665 / G == pytest.approx(1.45, rel=0.05)
     assert any("downforce" in n for n in result.notes)
-    assert "downforce" not in result.vehicle.effects  # the diagnosis step decides
+    # written into the identified vehicle; mu is the grip used at the apexes with the downforce
+    # taken off the load: the synthetic driver corners at the limit, so it is the hidden mu
+    assert result.vehicle.effects["downforce"]["cl_a_m2"] == pytest.approx(grip.cl_a_m2)
+    assert result.vehicle.friction_coefficient == pytest.approx(1.45, rel=0.05)
 
 
 # ----------------------------------------------------------------------------- coast-down
@@ -351,6 +354,7 @@ def test_cli_bad_input_is_one_line_and_exit_2(case, tmp_path, capsys, logs):
 
 
 # ----------------------------------------------------------------------------- the real Fuji lap
+@pytest.mark.slow
 @pytest.mark.skipif(not FUJI.exists(), reason=f"real Fuji log not found at {FUJI_DIR}")
 def test_real_fuji_lap_identified_file_beats_the_hand_made_one(tmp_path, capsys):
     out, report, js = tmp_path / "superfj_identified.toml", tmp_path / "id.html", tmp_path / "id.json"
@@ -361,9 +365,11 @@ def test_real_fuji_lap_identified_file_beats_the_hand_made_one(tmp_path, capsys)
     doc = json.loads(js.read_text())
     assert "m3rlin45/libxrk" in report.read_text()
     metrics = {}
-    for label, vehicle in (("identified", out), ("hand-made", SUPERFJ)):
+    other_lap = FUJI_DIR / "fuji_sfj_lap_2m00_433.csv"
+    for label, vehicle, log in (("identified", out, FUJI), ("hand-made", SUPERFJ, FUJI),
+                                ("identified, other lap", out, other_lap)):
         mjson = tmp_path / f"{label}.json"
-        code, _, err = run_cli(["compare", "--log", FUJI, "--vehicle", vehicle, "--track-from-log",
+        code, _, err = run_cli(["compare", "--log", log, "--vehicle", vehicle, "--track-from-log",
                                 "--report", tmp_path / f"{label}.html", "--json", mjson], capsys)
         assert code == 0, err
         metrics[label] = json.loads(mjson.read_text())
@@ -380,6 +386,10 @@ def test_real_fuji_lap_identified_file_beats_the_hand_made_one(tmp_path, capsys)
                   + ", ".join(f"{d:+.2f}" for d in m["sector_deltas_s"]) + " s")
     ident, hand = metrics["identified"], metrics["hand-made"]
     assert abs(ident["lap_time_error_pct"]) < abs(hand["lap_time_error_pct"])
+    # issue 18: the identified file predicts the next lap (2:00.433) within 2 % of its lap time; mu
+    # is the grip used at the apexes, below the envelope (the most the car gave)
+    assert abs(metrics["identified, other lap"]["lap_time_error_pct"]) < 2.0
+    assert identified.friction_coefficient < doc["values"]["friction_envelope"]["value"]
     assert ident["speed_rmse_kmh"] < hand["speed_rmse_kmh"]
     # what the log can and cannot give on this lap
     assert doc["values"]["overall_ratios"]["source"] == "log" and len(doc["gears"]["clusters"]) == 4

@@ -19,6 +19,7 @@ import pandas as pd
 from scipy.ndimage import gaussian_filter1d
 from scipy.signal import find_peaks, savgol_filter
 from scipy.stats import norm
+from lapsim.analysis import grip_envelope
 from lapsim.units import G0, RPM
 
 
@@ -52,6 +53,10 @@ GRIP_BANDS = 5
 BAND_MIN_SAMPLES = 100        # a speed band enters the v^2 fit with this many braking / cornering samples
 BAND_MIN_BLOCKS = 5           # ... from at least this many 5 s blocks
 BAND_MIN_SE_G = 0.02          # floor of a band envelope's standard error (a quantile of a few corners)
+APEX_MIN_DROP = 3.0           # m/s: a speed minimum this deep (prominence) is a corner's apex ...
+APEX_MIN_LATERAL_G = 0.5      # ... if the car turns there at least this hard
+APEX_MIN_SPACING_S = 3.0      # two apexes at least this far apart in time
+APEX_MIN_COUNT = 3
 
 
 # ============================================================================= samples
@@ -747,6 +752,10 @@ class GripFit:
     ay_g: np.ndarray | None = None
     v: np.ndarray | None = None
     used: np.ndarray | None = None           # samples of the envelope (braking / cornering side)
+    sides: pd.DataFrame | None = None        # per speed band: lateral, braking, traction envelope [g], bias removed
+    apex_mu: float | None = None             # median grip used at the corners' apexes (downforce taken off)
+    apex_mu_se: float | None = None
+    apexes: pd.DataFrame | None = None       # time, speed, lateral g, grip used per apex
     notes: list[str] = field(default_factory=list)
 
 
@@ -827,7 +836,7 @@ def fit_grip(s: Samples, *, mass: float, gravity: float, c2: float, c0: float, r
                 f"the grip envelope grows with v^2 ({100 * growth:.0f} % from {3.6 * vm.min():.0f} to "
                 f"{3.6 * vm.max():.0f} km/h, slope {fit.slope_per_v2:.2e} +- {fit.slope_se:.1e} g/(m/s)^2): "
                 f"this points to downforce, about ClA = {fit.cl_a_m2:.2f} m^2 with mu0 = {mu0:.2f} "
-                "(the diagnosis step makes the final call; the vehicle file keeps a single mu)")
+                "(written as the downforce effect)")
         else:
             fit.notes.append(f"the grip envelope does not grow with v^2 beyond its noise (slope "
                              f"{fit.slope_per_v2:.2e} +- {fit.slope_se:.1e} g/(m/s)^2, {100 * growth:+.0f} % over "
@@ -838,4 +847,41 @@ def fit_grip(s: Samples, *, mass: float, gravity: float, c2: float, c0: float, r
     if len(table) and not fit.bands["in_v2_fit"].all():
         fit.notes.append("speed bands with few braking / cornering samples are shown but not fitted: a band "
                          "whose corners never need the limit shows the track, not the car")
+    # the same envelope per side (lateral, braking, traction), as the diagnosis shows it
+    sides = pd.DataFrame(grip_envelope(s.v[ok], ax_s[ok], ay_s[ok], np.full(int(ok.sum()), s.dt), quantile=quantile))
+    for column in ("lateral_g", "braking_g", "traction_g"):
+        if column in sides:
+            sides[column] = sides[column] - bias
+    fit.sides = sides
+    _apex_grip(fit, s, ay_s, mass=mass, gravity=gravity, rho=rho)
     return fit
+
+
+def _apex_grip(fit: GripFit, s: Samples, ay_s: np.ndarray, *, mass: float, gravity: float, rho: float) -> None:
+    """The grip used at the corners' apexes: ``|a_y| m / (m g + 1/2 rho ClA v^2)`` at each speed minimum.
+
+    The quasi-steady lap sets each corner's speed from ``mu`` at its speed minimum, so the grip
+    a driver uses there is the ``mu`` that gives the driver's corner speeds; the envelope is the
+    most the car gave anywhere (a driver short of the limit at most apexes uses less). The
+    median over the apexes, its 1-sigma from a seeded bootstrap over apexes; the downforce of
+    the envelope's rise with ``v^2`` (if indicated) is taken off the load.
+    """
+    v = np.where(s.valid, s.v, np.nan)
+    filled = np.nan_to_num(v, nan=np.nanmax(v))
+    peaks, _ = find_peaks(-filled, prominence=APEX_MIN_DROP, distance=max(int(APEX_MIN_SPACING_S / s.dt), 1))
+    peaks = [i for i in peaks if s.valid[i] and v[i] > MIN_SPEED and np.isfinite(ay_s[i])
+             and abs(ay_s[i]) >= APEX_MIN_LATERAL_G * G0]
+    if len(peaks) < APEX_MIN_COUNT:
+        fit.notes.append(f"only {len(peaks)} corner apexes (speed minima turning at >= {APEX_MIN_LATERAL_G:g} g): "
+                         "the grip used at the apexes is not identified")
+        return
+    idx = np.asarray(peaks)
+    cla = fit.cl_a_m2 if fit.downforce_indicated else 0.0
+    load = mass * gravity + 0.5 * rho * cla * v[idx] ** 2
+    used = np.abs(ay_s[idx]) * mass / load
+    fit.apex_mu = float(np.median(used))
+    rng = np.random.default_rng(SEED)
+    boot = np.median(used[rng.integers(0, used.size, size=(BOOTSTRAP, used.size))], axis=1)
+    fit.apex_mu_se = float(np.std(boot))
+    fit.apexes = pd.DataFrame({"time_s": s.t[idx], "speed_kmh": 3.6 * v[idx], "lateral_g": np.abs(ay_s[idx]) / G0,
+                               "grip_used": used})

@@ -43,12 +43,18 @@ altitude smoothed over 100 m of distance (zero without an altitude channel).
   with the base's ``u1`` and ``rho``; ``Cd = CdA / A`` with the base's frontal area.  The
   torque is refitted with the combined ``c2``.
 * **Grip**: the tyre's longitudinal acceleration (resistances and grade added back) and the
-  lateral acceleration, smoothed over 0.5 s (Savitzky-Golay); the braking and cornering side
-  only (forward acceleration is mostly the engine's limit, and full throttle is left out); mu
-  is the 95 % quantile of ``sqrt(ax^2 + ay^2) / g`` minus the noise bias (``z_0.95`` times the
-  accelerometer noise left after smoothing).  The same envelope per speed band; a rise with
-  ``v^2`` (weighted fit, slope > 2 sigma and > 5 %) points to downforce, reported with the
-  ClA it implies.  The vehicle file keeps one mu: the diagnosis step makes the call.
+  lateral acceleration, smoothed over 0.5 s (moving average); the braking and cornering side
+  only (forward acceleration is mostly the engine's limit, and full throttle is left out); the
+  envelope is the 95 % quantile of ``sqrt(ax^2 + ay^2) / g`` minus the noise bias (``z_0.95``
+  times the accelerometer noise left after smoothing).  The same envelope per speed band, and
+  per side (lateral, braking, traction: :func:`lapsim.analysis.grip_envelope`, the diagnosis's
+  rule); a rise of the envelope with ``v^2`` (weighted fit, slope > 2 sigma and > 5 %) is
+  downforce, written as the ``downforce`` effect with the ClA it implies.  The vehicle file's
+  mu is the grip the driver *used* where the lap's corner speeds are set: the median over the
+  corner apexes (speed minima turning at >= 0.5 g) of ``|a_y| m / (m g + 1/2 rho ClA v^2)``;
+  the envelope (the most the car gave anywhere) is reported beside it as ``friction_envelope``.
+  A beginner on new slicks corners well under the envelope at most apexes, and a file with the
+  envelope's mu laps several per cent too fast.
 * **Brakes**: peak deceleration; ``max_brake_force`` is the largest tyre braking force of the
   log (the car was never braked harder: a lower bound of the brake system), unless the base's
   is smaller.
@@ -210,6 +216,9 @@ class Identification:
             "bands": gr.bands.to_dict(orient="records") if gr.bands is not None else [],
             "slope_g_per_m2_s2": gr.slope_per_v2, "slope_se": gr.slope_se, "intercept_g": gr.intercept_g,
             "downforce_indicated": gr.downforce_indicated, "cl_a_m2_if_downforce": gr.cl_a_m2, "notes": gr.notes,
+            "by_side": gr.sides.to_dict(orient="records") if gr.sides is not None else [],
+            "apex_mu": gr.apex_mu, "apex_mu_se": gr.apex_mu_se,
+            "apexes": gr.apexes.to_dict(orient="records") if gr.apexes is not None else [],
         }
         out["drag_estimates"] = self.drag_estimates
         return _plain(out)
@@ -547,16 +556,26 @@ def identify_vehicle(data, mass, *, drive: str | None = None, base: Vehicle | No
     # ---------------------------------------------------------------- grip and brakes
     grip = fit_grip(s, mass=mass, gravity=g, c2=c2_final, c0=c0_final, rho=rho)
     if grip.identified:
-        changes["friction_coefficient"] = grip.mu
-        values["friction_coefficient"] = Estimate(grip.mu, "log", grip.mu_se, "",
-                                                  f"{100 * grip.quantile:.0f} % quantile of the combined tyre "
-                                                  "acceleration on the braking / cornering side, noise bias "
-                                                  f"{grip.noise_bias_g:.3f} g removed")
+        envelope_note = (f"{100 * grip.quantile:.0f} % quantile of the combined tyre acceleration on the "
+                         f"braking / cornering side, noise bias {grip.noise_bias_g:.3f} g removed")
+        values["friction_envelope"] = Estimate(grip.mu, "log", grip.mu_se, "", envelope_note + ": the most the car "
+                                               "gave; the vehicle file takes the grip used at the apexes")
+        if grip.apex_mu is not None:
+            mu, mu_se = grip.apex_mu, grip.apex_mu_se
+            note = (f"median grip used at {len(grip.apexes)} corner apexes (|a_y| over the load, downforce "
+                    f"taken off): the mu that gives the driver's corner speeds; the envelope is {grip.mu:.3f}")
+        else:
+            mu, mu_se, note = grip.mu, grip.mu_se, envelope_note
+        changes["friction_coefficient"] = mu
+        values["friction_coefficient"] = Estimate(mu, "log", mu_se, "", note)
         notes.extend(grip.notes)
         if grip.downforce_indicated:
-            values["downforce_cl_a_m2_indicated"] = Estimate(grip.cl_a_m2, "log", None, "m^2",
-                                                             "what the envelope's rise with v^2 implies; not "
-                                                             "written to the vehicle file (diagnosis decides)")
+            effects = {k: dict(v) for k, v in base.effects.items()}
+            effects["downforce"] = {"cl_a_m2": grip.cl_a_m2}
+            changes["effects"] = effects
+            values["downforce.cl_a_m2"] = Estimate(grip.cl_a_m2, "log", None, "m^2",
+                                                   "from the rise of the grip envelope with v^2 (written as the "
+                                                   "downforce effect)")
     else:
         missing["friction_coefficient"] = grip.reason
         keep("friction_coefficient", base.friction_coefficient)
