@@ -858,7 +858,8 @@ def fit_grip(s: Samples, *, mass: float, gravity: float, c2: float, c0: float, r
 
 
 def _apex_grip(fit: GripFit, s: Samples, ay_s: np.ndarray, *, mass: float, gravity: float, rho: float) -> None:
-    """The grip used at the corners' apexes: ``|a_y| m / (m g + 1/2 rho ClA v^2)`` at each speed minimum.
+    """The grip used at the corners' apexes: ``|a_y| m / (m g + 1/2 rho ClA v^2)`` at each speed minimum
+    (the largest ``|a_y|`` within a quarter second of it).
 
     The quasi-steady lap sets each corner's speed from ``mu`` at its speed minimum, so the grip
     a driver uses there is the ``mu`` that gives the driver's corner speeds; the envelope is the
@@ -876,12 +877,17 @@ def _apex_grip(fit: GripFit, s: Samples, ay_s: np.ndarray, *, mass: float, gravi
                          "the grip used at the apexes is not identified")
         return
     idx = np.asarray(peaks)
+    # The corner's lateral peak within half a smoothing span of its speed minimum: the two are not
+    # the same sample (a driver trails the brakes into the apex; in a short turn the 0.5 s average
+    # at the minimum still holds some of the entry).
+    half = max(int(round(0.5 * GRIP_SMOOTH_S / s.dt)), 0)
+    lateral = np.array([np.nanmax(np.abs(ay_s[max(i - half, 0): i + half + 1])) for i in idx])
     cla = fit.cl_a_m2 if fit.downforce_indicated else 0.0
     load = mass * gravity + 0.5 * rho * cla * v[idx] ** 2
-    used = np.abs(ay_s[idx]) * mass / load
+    used = lateral * mass / load
     fit.apex_mu = float(np.median(used))
     rng = np.random.default_rng(SEED)
     boot = np.median(used[rng.integers(0, used.size, size=(BOOTSTRAP, used.size))], axis=1)
     fit.apex_mu_se = float(np.std(boot))
-    fit.apexes = pd.DataFrame({"time_s": s.t[idx], "speed_kmh": 3.6 * v[idx], "lateral_g": np.abs(ay_s[idx]) / G0,
+    fit.apexes = pd.DataFrame({"time_s": s.t[idx], "speed_kmh": 3.6 * v[idx], "lateral_g": lateral / G0,
                                "grip_used": used})

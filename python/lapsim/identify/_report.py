@@ -276,6 +276,13 @@ def identification_report_html(result, *, credit: str | None = None, parameters:
     grip_parts = [gg_figure(result)]
     if result.grip.bands is not None and len(result.grip.bands):
         grip_parts.append(result.grip.bands)
+    if result.grip.sides is not None and len(result.grip.sides):
+        grip_parts.append("<p>Per side (lateral, braking, traction), the same quantile and noise bias:</p>")
+        grip_parts.append(result.grip.sides.round(3))
+    if result.grip.apexes is not None and len(result.grip.apexes):
+        grip_parts.append(f"<p>Grip used at the corner apexes (the vehicle file's mu is their median, "
+                          f"{result.grip.apex_mu:.3f}):</p>")
+        grip_parts.append(result.grip.apexes.round(3))
     sections.append(("Grip envelope by speed band", grip_parts))
     sections.append(("Brakes", brake_figure(result)))
     if result.notes:
