@@ -46,6 +46,8 @@ GPS_CUTOFF_RANGE_M = (5.0, 400.0)   # m, wavelengths between which the GPS smoot
                                     # (below ~10 node steps linear pieces leave a curvature ripple)
 GPS_OUTLIER_M = 5.0                 # m: a fix this far (and 8 sigma) off the smoothed line is a glitch
 ELEVATION_WINDOW_M = 25.0           # altitude smoothing, so that grade() is not GPS noise
+MAX_LAP_LENGTH_M = 100_000.0        # longer than any circuit (Isle of Man TT: 60.7 km); a typo beyond
+MAX_GRID_POINTS = 1_000_000         # 8 MB an array (the spline fit's is 8 times denser); more helps no one
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,10 +98,12 @@ class Track:
         """Linear resampling; ds is adjusted slightly so that it divides the lap length."""
         ds = _positive(ds, "ds", TrackError)
         if self.closed:
+            _check_grid(self.length, ds, self.name)
             n = max(2, round(self.length / ds))
             s_new = np.arange(n) * (self.length / n)
             period = self.length
         else:
+            _check_grid(self.length, ds, self.name)
             n = max(1, round(self.length / ds))
             s_new = np.linspace(0.0, self.length, n + 1)
             period = None
@@ -154,6 +158,17 @@ def _positive(value, name: str, error=TrackError) -> float:
     return float(value)
 
 
+def _check_grid(length: float, ds: float, name: str) -> None:
+    """TrackError for a lap no circuit has, or a grid of ``length / ds`` points too large for memory (a 1e9 m segment used to end in MemoryError or the OOM killer)."""
+    if not length <= MAX_LAP_LENGTH_M:
+        raise TrackError(f"track {name!r}: lap length {length:.6g} m is longer than any circuit "
+                         f"(limit {MAX_LAP_LENGTH_M / 1000:.0f} km): check the lengths and their units")
+    n = length / ds
+    if not n <= MAX_GRID_POINTS:
+        raise TrackError(f"track {name!r}: a {length:.0f} m lap at ds = {ds:g} m needs {n:.3g} grid points "
+                         f"(limit {MAX_GRID_POINTS:.0e}): use a larger ds")
+
+
 def _count(value, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
         raise TrackError(f"{name} must be an integer >= 1 (got {value!r})")
@@ -197,6 +212,7 @@ def track_from_segments(types, lengths_m, radii_m, *, upsample=16, window=20,
     direction, length, radius = map(np.asarray, (direction, length, radius))
     starts = np.concatenate([[0.0], np.cumsum(length)])
     lap = float(starts[-1])
+    _check_grid(lap, base_step / upsample, name)
 
     # Coarse piecewise-constant samples at the centres of equal cells of each segment.
     cells = np.maximum(1, np.round(length / base_step).astype(int))
@@ -397,6 +413,7 @@ def _fit_line(x, y, *, ds, smoothing, closed, gap_tolerance_m, name) -> dict:
         px, py = x[kept], y[kept]
 
     chord = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(px), np.diff(py)))])
+    _check_grid(float(chord[-1]), ds, name)   # before the dense arc-length grid of 8 points per ds
     line = None
     if from_data:
         # the chord of noisy points is only a parameter here; the line's own arc length is the length
