@@ -31,6 +31,8 @@ __all__ = [
     "save_vehicle",
     "vehicle_from_dict",
     "vehicle_to_dict",
+    "plausibility_warnings",
+    "top_speed_estimate",
 ]
 
 EXAMPLE_VEHICLE = Path(__file__).resolve().parents[1] / "data" / "touring_car.toml"
@@ -38,6 +40,17 @@ EXAMPLE_VEHICLE = Path(__file__).resolve().parents[1] / "data" / "touring_car.to
 DRIVES = ("FWD", "RWD", "AWD")
 MAX_GEARS = 6           # the FMU interface has six gear slots
 MAX_TABLE_POINTS = 16   # ... and a 16-point full-load torque table
+
+# Physical range of a car.  Outside the hard range a value is impossible and an error (a 1e-6 kg
+# car gave a 922,360 s lap); outside the soft range it is implausible and only a warning.
+MASS_RANGE_KG = (10.0, 100_000.0)              # impossible outside
+PLAUSIBLE_MASS_KG = (100.0, 5_000.0)           # a kart with its driver .. a heavy truck
+PLAUSIBLE_TORQUE_PER_LITRE = 250.0             # N m/L: turbocharged race engines reach ~200
+PLAUSIBLE_POWER_PER_MASS = 1_200.0             # W/kg: a Formula 1 car with its driver is ~1,000
+PLAUSIBLE_FRICTION = 2.5                       # tyre mu: slicks ~1.7 (downforce is a separate effect)
+PLAUSIBLE_BRAKE_G = (0.3, 5.0)                 # brake force / (m g)
+PLAUSIBLE_WHEEL_RADIUS_M = (0.1, 0.6)
+MIN_PLAUSIBLE_TOP_SPEED = 40.0 / 3.6           # m/s
 
 # Effect name -> its parameters, in the contract's order.
 EFFECT_PARAMETERS: dict[str, tuple[str, ...]] = {
@@ -80,6 +93,7 @@ _FILE_KEYS: dict[str, tuple[str, str, float]] = {
     "rev_limit": ("powertrain", "rev_limit_rpm", 1.0 / RPM),
     "shift_speed": ("powertrain", "shift_rpm", 1.0 / RPM),
     "max_brake_force": ("brakes", "max_force_n", 1.0),
+    "engine_displacement": ("powertrain", "displacement_l", 1000.0),   # litres per m^3
     "cg_height": ("chassis", "cg_height_m", 1.0),
     "wheelbase": ("chassis", "wheelbase_m", 1.0),
     "front_weight_fraction": ("chassis", "front_weight_fraction", 1.0),
@@ -88,6 +102,7 @@ _SECTIONS = ("vehicle", "aero", "tyres", "powertrain", "brakes", "chassis", "eff
 _OPTIONAL_SECTIONS = ("chassis", "effects")
 _STRING_FIELDS = ("name", "drive")
 _LIST_FIELDS = ("gear_ratios", "engine_speed_table", "engine_torque_table")
+_OPTIONAL_FIELDS = ("engine_displacement",)   # may be absent from a file; None then
 _CHASSIS_FIELDS = ("cg_height", "wheelbase", "front_weight_fraction")
 
 
@@ -126,6 +141,7 @@ class Vehicle:
     chassis: Chassis | None = None
     # hash=False: a frozen dataclass hashes its fields and a dict cannot be hashed.
     effects: Mapping[str, Mapping[str, float]] = field(default_factory=dict, hash=False)
+    engine_displacement: float | None = None   # m^3, optional: only the plausibility check uses it
 
     def __post_init__(self):
         # Normalise numbers to float and sequences to tuples, so that a vehicle built from
@@ -136,7 +152,7 @@ class Vehicle:
                 if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__iter__"):
                     raise VehicleError(f"vehicle {self.name!r}: {f.name} must be a list of numbers")
                 object.__setattr__(self, f.name, tuple(_as_float(x) for x in value))
-            elif f.name not in ("name", "drive", "chassis", "effects"):
+            elif f.name not in ("name", "drive", "chassis", "effects") and value is not None:
                 object.__setattr__(self, f.name, _as_float(value))
         if not isinstance(self.effects, Mapping) or not all(
             isinstance(p, Mapping) for p in self.effects.values()
@@ -300,6 +316,23 @@ def _check_values(v: dict, where: _Where) -> None:
         raise where.fail("shift_speed", f"must be above the first table speed "
                          f"{where.shown('shift_speed', speeds[0])} (got {where.shown('shift_speed', v['shift_speed'])})")
 
+    if v.get("engine_displacement") is not None:
+        positive("engine_displacement")
+    mass = v["mass"]
+    if not MASS_RANGE_KG[0] <= mass <= MASS_RANGE_KG[1]:
+        raise where.fail("mass", f"{where.shown('mass', mass)} is not the mass of a car (must be "
+                         f"{MASS_RANGE_KG[0]:g} to {MASS_RANGE_KG[1]:g} kg)")
+    if max(torques) <= 0:
+        raise where.fail("engine_torque_table", "is zero everywhere: the engine cannot move the car")
+    launch = max(torques) * gears[0] * v["final_drive_ratio"] * eta / v["wheel_radius"]
+    rolling = v["rolling_resistance_u0"] * mass * v["gravity"]
+    if not launch > rolling:
+        raise where.fail("engine_torque_table", f"peak gives {launch:.4g} N at the wheels in first gear, not "
+                         f"more than the rolling resistance {rolling:.4g} N: the car cannot move")
+    if _top_speed(v) is None:
+        raise where.fail("engine_torque_table", "gives less drive force than the resistance at every speed "
+                         "below the rev limit in every gear: no speed is reachable")
+
     chassis = v["chassis"]
     if chassis is not None:
         if not isinstance(chassis, Chassis):
@@ -331,6 +364,85 @@ def _check_values(v: dict, where: _Where) -> None:
             raise where.fail(effect, "needs a [chassis] section (wheelbase and weight distribution)")
 
 
+def _top_speed(v: Mapping) -> float | None:
+    """Highest speed [m/s] on a flat road, without wind or effects, at which the full-load drive
+    force exceeds rolling resistance and drag in some gear at or below the rev limit; None if
+    there is none.  ``v`` holds SI values (validated gears and torque table)."""
+    speeds = np.asarray(v["engine_speed_table"], float)
+    w = np.linspace(speeds[0], v["rev_limit"], 512)
+    torque = np.interp(w, speeds, np.asarray(v["engine_torque_table"], float))
+    mg = v["mass"] * v["gravity"]
+    drag = 0.5 * v["air_density"] * v["drag_coefficient"] * v["frontal_area"]
+    best = None
+    for gear in v["gear_ratios"]:
+        ratio = gear * v["final_drive_ratio"]
+        road = w * v["wheel_radius"] / ratio
+        drive = torque * ratio * v["driveline_efficiency"] / v["wheel_radius"]
+        resistance = mg * (v["rolling_resistance_u0"] + v["rolling_resistance_u1"] * road**2) + drag * road**2
+        moving = drive > resistance
+        if moving.any():
+            best = max(best or 0.0, float(road[moving].max()))
+    return best
+
+
+def top_speed_estimate(vehicle: Vehicle) -> float:
+    """Flat-road top speed [m/s] of the full-load curve against rolling resistance and drag, at or
+    below the rev limit, on a grid of 512 engine speeds (no effects, no wind)."""
+    return float(_top_speed(dataclasses.asdict(vehicle) | {"chassis": None}))
+
+
+def plausibility_warnings(vehicle: Vehicle, source: str | None = None) -> list[str]:
+    """One line per value that is possible but implausible for a car (a 50 kg car, 2000 N m
+    from 1.5 L); the values that are impossible never get this far (VehicleError).
+
+    ``source``: the file name; the lines then name the file's keys and units."""
+    where = _Where(source or f"vehicle {vehicle.name!r}", file_layout=source is not None)
+    out = []
+
+    def say(name, text):
+        out.append(f"{where.source}: {where.key(name)} {text}")
+
+    m = vehicle.mass
+    if not PLAUSIBLE_MASS_KG[0] <= m <= PLAUSIBLE_MASS_KG[1]:
+        say("mass", f"= {m:g} kg is implausible for a car (expected {PLAUSIBLE_MASS_KG[0]:g} to "
+                    f"{PLAUSIBLE_MASS_KG[1]:g} kg with the driver)")
+    peak_torque = max(vehicle.engine_torque_table)
+    if vehicle.engine_displacement is not None:
+        litres = vehicle.engine_displacement * 1000.0
+        if peak_torque / litres > PLAUSIBLE_TORQUE_PER_LITRE:
+            say("engine_torque_table", f"peak {peak_torque:g} N m from {litres:g} L is "
+                f"{peak_torque / litres:.0f} N m/L: implausible (race engines reach about 200 N m/L)")
+    w = np.linspace(vehicle.engine_speed_table[0], vehicle.rev_limit, 512)
+    power = float(np.max(w * vehicle.engine_torque(w)))
+    if power / m > PLAUSIBLE_POWER_PER_MASS:
+        say("engine_torque_table", f"gives {power / 1000:.0f} kW for {m:g} kg, {power / m:.0f} W/kg: implausible "
+                                   f"(a Formula 1 car has about 1000 W/kg)")
+    if vehicle.friction_coefficient > PLAUSIBLE_FRICTION:
+        say("friction_coefficient", f"= {vehicle.friction_coefficient:g} is implausible for tyres (slicks reach "
+                                    f"about 1.7; model downforce with the downforce effect)")
+    brake_g = vehicle.max_brake_force / (m * vehicle.gravity)
+    if not PLAUSIBLE_BRAKE_G[0] <= brake_g <= PLAUSIBLE_BRAKE_G[1]:
+        say("max_brake_force", f"= {vehicle.max_brake_force:g} N is {brake_g:.2g} g for {m:g} kg: implausible "
+                               f"(expected {PLAUSIBLE_BRAKE_G[0]:g} to {PLAUSIBLE_BRAKE_G[1]:g} g)")
+    r = vehicle.wheel_radius
+    if not PLAUSIBLE_WHEEL_RADIUS_M[0] <= r <= PLAUSIBLE_WHEEL_RADIUS_M[1]:
+        say("wheel_radius", f"= {r:g} m is implausible for a car wheel (expected {PLAUSIBLE_WHEEL_RADIUS_M[0]:g} "
+                            f"to {PLAUSIBLE_WHEEL_RADIUS_M[1]:g} m)")
+    inertia = vehicle.effects.get("rotating_inertia")
+    if inertia:
+        # equivalent translating mass of the wheels and of the engine in first gear
+        ratio = vehicle.gear_ratios[0] * vehicle.final_drive_ratio
+        equivalent = (inertia["wheel_inertia_kg_m2"] + inertia["engine_inertia_kg_m2"] * ratio**2) / r**2
+        if equivalent > m:
+            say("rotating_inertia", f"adds {equivalent:.0f} kg of equivalent mass in first gear, more than the "
+                                    f"car's {m:g} kg: implausible inertias")
+    top = top_speed_estimate(vehicle)
+    if top < MIN_PLAUSIBLE_TOP_SPEED:
+        say("engine_torque_table", f"gives a top speed of only {top * 3.6:.0f} km/h on a flat road: implausible "
+                                   f"for a racing car")
+    return out
+
+
 # --------------------------------------------------------------------------- dict <-> Vehicle
 
 
@@ -360,6 +472,9 @@ def vehicle_from_dict(data: dict, source: str = "<dict>") -> Vehicle:
                 raise VehicleError(f"{source}: [{section}] unknown key {key!r} (expected {', '.join(keys)})")
         for key, name in keys.items():
             if key not in table:
+                if name in _OPTIONAL_FIELDS:
+                    values[name] = None
+                    continue
                 raise where.fail(name, "is missing")
             values[name] = _parse_value(name, table[key], where)
 
@@ -409,6 +524,8 @@ def vehicle_to_dict(v: Vehicle) -> dict:
         if section == "chassis":
             continue
         value = getattr(v, name)
+        if value is None and name in _OPTIONAL_FIELDS:
+            continue
         if name in _LIST_FIELDS:
             value = [_to_file_units(x, scale) for x in value]
         elif name not in _STRING_FIELDS:
