@@ -318,9 +318,11 @@ def local_workers() -> int:
     return max(1, min(2, cores))
 
 
-def _run_local(objective, names, samples, bounds, todo, store, workers: int) -> None:
+def _run_local(objective, names, samples, bounds, todo, store, workers: int, tick=None) -> None:
     """Chunks over ``workers`` forked processes (each chunk one single-process qss_batch, costed
-    in the worker, so only N costs travel back); in this process when one worker or no fork."""
+    in the worker, so only N costs travel back); in this process when one worker or no fork.
+    ``tick()`` is called about every TICK_S while the workers run (the progress bar's clock: it
+    may not have a thread of its own, since a fork needs this process to have one thread)."""
     import threading
 
     todo = list(todo)
@@ -342,13 +344,19 @@ def _run_local(objective, names, samples, bounds, todo, store, workers: int) -> 
         if pool is not None:
             done: set[int] = set()
             try:
-                for fut in cf.as_completed(futures):
-                    try:
-                        result = fut.result()
-                    except BrokenProcessPool:
-                        break
-                    store(futures[fut], *result)
-                    done.add(futures[fut])
+                pending, broken = set(futures), False
+                while pending and not broken:
+                    finished, pending = cf.wait(pending, timeout=TICK_S, return_when=cf.FIRST_COMPLETED)
+                    for fut in finished:
+                        try:
+                            result = fut.result()
+                        except BrokenProcessPool:
+                            broken = True
+                            break
+                        store(futures[fut], *result)
+                        done.add(futures[fut])
+                    if tick is not None:
+                        tick()
             except BaseException:          # a failure or an interrupt: stop the workers, keep what is stored
                 pool.shutdown(wait=False, cancel_futures=True)
                 raise
@@ -364,6 +372,10 @@ def _dask_task(objective, names, rows):
     return _evaluate_chunk(objective, names, rows, workers=1)
 
 
+TICK_S = 0.5          # s between progress-bar refreshes while the workers run
+BAR_DELAY_S = 1.0     # s before the bar shows: a short run stays quiet
+
+
 def _progress_bar(total: int, initial: int, progress: bool | None, desc: str):
     if progress is None:
         progress = bool(getattr(sys.stderr, "isatty", lambda: False)())
@@ -374,8 +386,17 @@ def _progress_bar(total: int, initial: int, progress: bool | None, desc: str):
     class _Bar(tqdm):
         monitor_interval = 0   # no monitor thread: qss_batch forks only while this process has one thread
 
+    # leave=True: the finished bar stays on the terminal as the record of the run's speed
     return _Bar(total=total, initial=initial, unit="lap", desc=desc, file=sys.stderr, dynamic_ncols=True,
-                leave=False, delay=1.0)
+                leave=True, delay=BAR_DELAY_S)
+
+
+def _bar_tick(bar):
+    """Redraw ``bar`` (its clock and rate) once it is past its delay, between chunk updates."""
+    def tick():
+        if bar.format_dict["elapsed"] >= BAR_DELAY_S:
+            bar.refresh()
+    return tick
 
 
 def _dask_client(dask):
@@ -444,7 +465,10 @@ def run_monte_carlo(objective, ranges: Mapping[str, tuple[float, float]], n: int
     notes: list[str] = []
     folder = Path(run_dir) if run_dir is not None else None
     if folder is not None:
-        samples, notes = _prepare_run_dir(folder, manifest, design_fn, resume)
+        try:
+            samples, notes = _prepare_run_dir(folder, manifest, design_fn, resume)
+        except OSError as exc:
+            raise _run_dir_error(folder, exc) from None
     else:
         if resume:
             raise EstimationError("resume needs a run folder")
@@ -468,7 +492,10 @@ def run_monte_carlo(objective, ranges: Mapping[str, tuple[float, float]], n: int
         a, b = bounds[k]
         rmse[a:b], lap_time[a:b] = r, t
         if folder is not None:
-            _write_chunk(folder, k, a, b, r, t, fp)
+            try:
+                _write_chunk(folder, k, a, b, r, t, fp)
+            except OSError as exc:
+                raise _run_dir_error(folder, exc) from None
         if bar is not None:
             bar.update(b - a)
         if on_chunk is not None:
@@ -476,7 +503,8 @@ def run_monte_carlo(objective, ranges: Mapping[str, tuple[float, float]], n: int
 
     try:
         if dask is None or dask is False:
-            _run_local(objective, names, samples, bounds, todo, store, local_workers() if workers is None else workers)
+            _run_local(objective, names, samples, bounds, todo, store, local_workers() if workers is None else workers,
+                       tick=_bar_tick(bar) if bar is not None else None)
         elif todo:
             _run_dask(objective, names, samples, bounds, todo, dask, store, fp)
     finally:
@@ -487,10 +515,16 @@ def run_monte_carlo(objective, ranges: Mapping[str, tuple[float, float]], n: int
                             chunks_computed=len(todo), chunks_loaded=loaded, notes=notes)
 
 
+def _run_dir_error(folder: Path, exc: OSError) -> EstimationError:
+    where = f" ({exc.filename})" if exc.filename and str(exc.filename) != str(folder) else ""
+    return EstimationError(f"run folder {folder}: cannot write{where}: {exc.strerror or exc}; "
+                           f"give a writable --run-dir")
+
+
 def _run_dask(objective, names, design, bounds, todo, dask, store, fp) -> None:
+    client, owned = _dask_client(dask)      # first: it turns a missing dask.distributed into one line
     from distributed import as_completed
 
-    client, owned = _dask_client(dask)
     try:
         remote = client.scatter(objective, broadcast=True)
         futures = {}
