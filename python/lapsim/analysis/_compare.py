@@ -69,6 +69,10 @@ from lapsim.units import KMH
 MAX_LENGTH_MISMATCH = 0.03   # relative; larger means the wrong track
 MIN_WEIGHT_SPEED = 1.0       # m/s; floor of v_meas in the time weights
 BRAKING_DROP_KMH = 8.0       # a braking phase must lose at least this much speed
+MAX_CALIBRATION_GAP_S = 2.0  # s; a longer gap in a required channel is refused for calibration
+MIN_CURVATURE_CORRELATION = 0.5   # circuit curvature against a_y / v^2 of the log (the right one: ~0.98)
+CURVATURE_MIN_SPEED = 10.0        # m/s; below it a_y / v^2 is noise over a small number
+CURVATURE_WINDOW_M = 25.0         # m; moving average of both curvatures before the correlation
 
 
 @dataclass
@@ -124,8 +128,86 @@ def _measured_profile(lap) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     if ok.sum() < 2:
         raise LapsimError(f"compare: lap {getattr(lap, 'number', '?')} has no valid speed samples")
     if not ok.all():
-        v = np.interp(d, d[ok], v[ok])
+        v = np.interp(d, d[ok], v[ok])   # bridged; compare_lap says so in its notes
     return d, t, v, float(d[-1])
+
+
+def channel_gaps(lap, channels: Sequence[str] = ("speed",), min_gap_s: float = 0.0
+                 ) -> list[tuple[str, float, float]]:
+    """``(channel, t_from, t_to)`` [s of lap time] of every run of missing samples in the lap's
+    ``channels`` whose valid neighbours are more than ``min_gap_s`` apart (the ends of the lap
+    count as neighbours).  Reading the log already bridged the gaps up to 0.5 s
+    (:mod:`lapsim.logdata`); what is left is data the logger does not have.
+    """
+    data = lap.data
+    t = data["time"].to_numpy(float)
+    out = []
+    for channel in channels:
+        if channel not in data:
+            continue
+        missing = ~np.isfinite(data[channel].to_numpy(float))
+        if not missing.any():
+            continue
+        idx = np.flatnonzero(missing)
+        for run in np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1):
+            a, b = max(run[0] - 1, 0), min(run[-1] + 1, len(t) - 1)
+            if t[b] - t[a] > min_gap_s:
+                out.append((channel, float(t[a]), float(t[b])))
+    return out
+
+
+def describe_gaps(gaps, limit: int = 3) -> str:
+    """'speed 41.2..51.3 s (10.1 s); ...' for :func:`channel_gaps`' list."""
+    text = "; ".join(f"{c} {a:.1f}..{b:.1f} s ({b - a:.1f} s)" for c, a, b in gaps[:limit])
+    return text + (f"; +{len(gaps) - limit} more" if len(gaps) > limit else "")
+
+
+def _gap_mask(lap, at_distance: np.ndarray, channel: str = "speed") -> np.ndarray:
+    """True at the distances that fall inside a gap of ``channel`` (no measurement there)."""
+    d = lap.data["distance"].to_numpy(float)
+    t = lap.data["time"].to_numpy(float)
+    mask = np.zeros(np.shape(at_distance), bool)
+    ok = np.isfinite(d)
+    for _, t_a, t_b in channel_gaps(lap, (channel,)):
+        d_a, d_b = np.interp([t_a, t_b], t[ok], d[ok])
+        mask |= (at_distance > d_a) & (at_distance < d_b)
+    return mask
+
+
+def circuit_mismatch(lap, track) -> list[str]:
+    """Warnings when ``track`` does not look like the circuit of the logged ``lap``.
+
+    The length is checked by :func:`compare_lap` (more than 3 % apart is an error).  Where the
+    log has lat_acc and speed, the circuit's curvature is compared with the lap's a_y / v^2
+    (above 10 m/s, both averaged over 25 m, the track's distance scaled to the lap's): their
+    correlation is ~0.98 for the Fuji laps against their own GPS circuit and ~0 against the
+    bundled example circuit of nearly the same length.  Below 0.5 the circuit, its direction
+    or its start line does not match the log.
+    """
+    data = lap.data
+    if not all(c in data for c in ("lat_acc", "speed", "distance")):
+        return []
+    d, v, ay = (data[c].to_numpy(float) for c in ("distance", "speed", "lat_acc"))
+    ok = np.isfinite(d) & np.isfinite(v) & np.isfinite(ay) & (v > CURVATURE_MIN_SPEED)
+    if ok.sum() < 10 or not np.all(np.diff(d[np.isfinite(d)]) >= 0):
+        return []
+    s = np.asarray(track.s, float) * (d[np.isfinite(d)][-1] / float(track.length))
+    inside = (s >= d[ok][0]) & (s <= d[ok][-1])
+    logged = np.interp(s, d[ok], ay[ok] / v[ok] ** 2)
+    window = max(1, int(round(CURVATURE_WINDOW_M / max(float(track.ds), 1e-9))))
+    kernel = np.ones(window) / window
+    a = np.convolve(logged, kernel, mode="same")[inside]
+    b = np.convolve(np.asarray(track.curvature, float), kernel, mode="same")[inside]
+    if a.size < 10 or np.std(a) == 0 or np.std(b) == 0:
+        return []
+    r = float(np.corrcoef(a, b)[0, 1])
+    if r >= MIN_CURVATURE_CORRELATION:
+        return []
+    name = getattr(track, "name", "") or "the circuit"
+    why = "a mirror image: the opposite direction?" if r <= -MIN_CURVATURE_CORRELATION else \
+        "wrong circuit, direction or start line?"
+    return [f"the curvature of {name} does not follow a_y/v^2 of lap {getattr(lap, 'number', '?')} "
+            f"(correlation {r:.2f}, expected > {MIN_CURVATURE_CORRELATION}): {why}"]
 
 
 def _simulated_profile(simulated, track_length: float | None):
@@ -211,6 +293,9 @@ def compare_lap(lap, simulated, *, sectors: int | Sequence[float] = 3, ds: float
     if not (isinstance(ds, (int, float)) and math.isfinite(ds) and ds > 0):
         raise LapsimError(f"compare: ds must be > 0 m (got {ds!r})")
     d_m, t_m, v_m, l_meas = _measured_profile(lap)
+    gaps = channel_gaps(lap, ("speed",))
+    notes = [f"measured speed bridged linearly over {len(gaps)} gap(s) in the comparison: {describe_gaps(gaps)}"] \
+        if gaps else []
     s_s, t_s, v_s, l_sim = _simulated_profile(simulated, track_length)
     scale = _check_length(l_meas, l_sim)
     s_s = s_s * scale
@@ -275,7 +360,7 @@ def compare_lap(lap, simulated, *, sectors: int | Sequence[float] = 3, ds: float
             y = np.interp(x, sk, yk)
             aligned["simulated_" + col] = np.round(y) if col == "gear" else y
     return Comparison(metrics=metrics, aligned=pd.DataFrame(aligned), method=metrics["method"],
-                      source=str(getattr(lap, "source", "")))
+                      source=str(getattr(lap, "source", "")), notes=notes)
 
 
 # ----------------------------------------------------------------------------- batch cost
@@ -284,7 +369,8 @@ def measured_on_grid(lap, track) -> tuple[np.ndarray, np.ndarray]:
 
     The track grid is scaled to the measured lap length (3 % at most, as in :func:`compare_lap`);
     the weight of point i is the time spent in its cell, ``ds_i / v_meas,i``: ``ds`` (scaled) for
-    a closed track (every point owns one step), the trapezoid cells of an open one.
+    a closed track (every point owns one step), the trapezoid cells of an open one.  Points inside
+    a gap of the logged speed (:func:`channel_gaps`) weigh 0: there is nothing measured to fit.
     """
     d_m, _, v_m, l_meas = _measured_profile(lap)
     scale = _check_length(l_meas, float(track.length))
@@ -294,6 +380,7 @@ def measured_on_grid(lap, track) -> tuple[np.ndarray, np.ndarray]:
         cell = np.full(s.shape, float(track.ds) * scale)
     else:
         cell = _cell_widths(s)
+    cell = np.where(_gap_mask(lap, s), 0.0, cell)
     return speed, cell / np.maximum(speed, MIN_WEIGHT_SPEED)
 
 
