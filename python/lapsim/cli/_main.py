@@ -1,12 +1,18 @@
 """The ``lapsim`` command line. Every subcommand is a thin wrapper over one library call.
 
-Errors that are the user's (bad files, bad parameters, a missing FMU) print one line on
-stderr and exit with status 2; anything else is a bug and keeps its traceback.
+Errors that are the user's (bad files, bad parameters, a missing FMU, an output that cannot be
+written) print one line on stderr and exit with status 2; anything else is a bug and keeps its
+traceback.  Outputs are checked before any work (an output may not be an input, two outputs
+may not be one file, every output folder must be writable) and written all-or-nothing at the
+end (:func:`lapsim._io.write_all`): a failed run leaves the files that were there untouched.
+Warnings (from reading and repairing a log, implausible vehicle values, a circuit that does not
+match the log) go to stderr, one numbered line each, and into the report where there is one.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import warnings
@@ -14,24 +20,133 @@ import warnings
 from lapsim.errors import LapsimError, LapsimWarning
 
 
+class _Console:
+    """stderr of one command: numbered one-line warnings, and what has been said already.
+
+    Warnings wait until :meth:`flush`: before a long piece of work (so that they are seen while
+    it runs) and at the end of a successful run.  A run that fails before any flush prints its
+    one error line alone."""
+
+    def __init__(self, command: str):
+        self.command = command
+        self.said: list[str] = []
+        self.shown = 0
+
+    def warn(self, message: str) -> None:
+        text = " ".join(str(message).split())
+        if text not in self.said:
+            self.said.append(text)
+
+    def flush(self) -> None:
+        for number, text in enumerate(self.said[self.shown:], start=self.shown + 1):
+            print(f"lapsim {self.command}: warning {number}: {text}", file=sys.stderr)
+        self.shown = len(self.said)
+
+    def warn_all(self, messages, prefix: str = "") -> None:
+        for message in messages:
+            self.warn(prefix + message)
+
+
+def _console(args) -> _Console:
+    console = getattr(args, "console", None)
+    if console is None:
+        console = args.console = _Console(getattr(args, "command", "") or "")
+    return console
+
+
+def _check_outputs(outputs: dict, inputs: dict) -> None:
+    """Refuse outputs that are inputs, clash, or cannot be written: before any work is done."""
+    from lapsim._io import check_outputs
+
+    check_outputs(outputs, inputs)
+
+
+def _progress(args, prefix: str, *, quiet: bool, flush: bool = True):
+    """The progress callback of a long calibration: its first message (the inputs are valid and
+    the work begins) shows the warnings so far (``flush``); then the message unless ``quiet``."""
+    console = _console(args)
+
+    def say(message: str) -> None:
+        if flush:
+            console.flush()
+        if not quiet:
+            print(f"{prefix}: {message}", file=sys.stderr)
+    return say
+
+
+def _refuse_empty(args, *options: str) -> None:
+    """An output option given as '' (an unset shell variable): refused before a default is derived from it."""
+    for option in options:
+        value = getattr(args, option.lstrip("-").replace("-", "_"))
+        if value is not None and not str(value).strip():
+            raise LapsimError(f"{option}: the file name is empty")
+
+
 def _write_outputs(outputs) -> None:
-    """Write every (path, str or bytes) atomically; on a failure remove what this call wrote,
-    so a run leaves all of its files or none."""
+    """Write every (path, str or bytes) all-or-nothing; a failure leaves every file as it was."""
+    from lapsim._io import write_all
+
+    write_all(outputs)
+
+
+def _file_name(path) -> str:
     from pathlib import Path
 
-    from lapsim._io import atomic_write_bytes, atomic_write_text
+    return Path(path).name
 
-    written = []
-    for path, content in outputs:
-        if path is None or content is None:
-            continue
-        try:
-            (atomic_write_text if isinstance(content, str) else atomic_write_bytes)(path, content)
-        except OSError as error:
-            for done in written:
-                done.unlink(missing_ok=True)
-            raise LapsimError(f"cannot write {path}: {error.strerror or error}") from None
-        written.append(Path(path))
+
+def _load_vehicle(args, path):
+    """The vehicle file, its implausible values said on stderr."""
+    from lapsim.model import load_vehicle, plausibility_warnings
+
+    vehicle = load_vehicle(path)
+    _console(args).warn_all(plausibility_warnings(vehicle, _file_name(path)))
+    return vehicle
+
+
+def _read_log(args, path):
+    """The log, every repair made while reading it said on stderr."""
+    from lapsim.logs import read_log
+
+    log = read_log(path)
+    _console(args).warn_all(log.warnings, f"{_file_name(path)}: ")
+    return log
+
+
+def _select_lap(args, log, which, path):
+    from lapsim.logs import select_lap
+
+    lap = select_lap(log, which)
+    _console(args).warn_all(lap.warnings, f"{_file_name(path)}: ")
+    return lap
+
+
+def _check_gaps(args, lap, path, channels, *, refuse: bool) -> list[str]:
+    """Gaps longer than MAX_CALIBRATION_GAP_S in the lap's required ``channels``: refused (for a
+    calibration, unless --allow-gaps) or warned about; the warning lines."""
+    from lapsim.analysis import MAX_CALIBRATION_GAP_S, channel_gaps, describe_gaps
+
+    gaps = channel_gaps(lap, channels, MAX_CALIBRATION_GAP_S)
+    if not gaps:
+        return []
+    where = f"{_file_name(path)}: lap {lap.number}"
+    if refuse and not getattr(args, "allow_gaps", False):
+        raise LapsimError(f"{where} has {len(gaps)} gap(s) longer than {MAX_CALIBRATION_GAP_S:g} s in a required "
+                          f"channel ({describe_gaps(gaps)}): refused for calibration; --allow-gaps leaves "
+                          f"the gaps out of the fit")
+    note = (f"{where}: {len(gaps)} gap(s) longer than {MAX_CALIBRATION_GAP_S:g} s ({describe_gaps(gaps)}): "
+            + ("left out of the fit (--allow-gaps)" if refuse else "the measured speed is bridged linearly there"))
+    _console(args).warn(note)
+    return [note]
+
+
+def _circuit_notes(args, lap, track) -> list[str]:
+    """Warnings when the circuit does not look like the lap's (curvature against a_y / v^2)."""
+    from lapsim.analysis import circuit_mismatch
+
+    notes = circuit_mismatch(lap, track)
+    _console(args).warn_all(notes)
+    return notes
 
 
 def _vehicle_text(vehicle) -> str:
@@ -53,53 +168,41 @@ def _lap_choice(text: str, option: str = "--lap", *, allow_all: bool = False):
         raise LapsimError(f"{option} must be {allowed} or a lap number (got {text!r})") from None
 
 
-def _check_distinct_outputs(**paths) -> None:
-    """Refuse two output options naming the same file (given as option_name=path)."""
-    from pathlib import Path
-
-    given = {name: Path(p).resolve() for name, p in paths.items() if p}
-    if len(set(given.values())) < len(given):
-        names = ["--" + name.replace("_", "-") for name in paths]
-        raise LapsimError(f"{', '.join(names[:-1])} and {names[-1]} must be different files")
-
-
-def _check_writable(**paths) -> None:
-    """Refuse, before any work, an output whose folder cannot be created or written
-    (given as option_name=path); the atomic writers create missing folders."""
-    import os
-    from pathlib import Path
-
-    for name, path in paths.items():
-        if not path:
-            continue
-        folder = Path(path).resolve().parent
-        while not folder.exists():
-            folder = folder.parent
-        if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
-            option = "--" + name.replace("_", "-")
-            raise LapsimError(f"cannot write {path} ({option}): {folder} is not a writable folder")
+DS_RANGE_M = (0.01, 50.0)   # finer than 1 cm helps no one; coarser than 50 m loses the corners
 
 
 def _check_ds(ds: float) -> None:
-    import math
-
-    if not (math.isfinite(ds) and ds > 0):
-        raise LapsimError(f"--ds must be a positive number of metres (got {ds})")
+    if not DS_RANGE_M[0] <= ds <= DS_RANGE_M[1]:   # False for NaN too
+        raise LapsimError(f"--ds must be {DS_RANGE_M[0]:g} to {DS_RANGE_M[1]:g} m (got {ds})")
 
 
-def _track_for(args, lap):
-    """The circuit for a lap: --track resampled to --ds, else built from the log's GPS."""
+def _track_for(args, lap, *, gps_smoothing_m=None):
+    """The circuit for a lap and where it came from, truthfully: --track (resampled to --ds),
+    else the lap's GPS path, else (no complete GPS in the lap) its curvature a_y / v^2."""
     from lapsim.logs import track_from_log
     from lapsim.model import load_track
 
+    ds = getattr(args, "ds", None)
     if args.track:
         from lapsim.analysis import MAX_LENGTH_MISMATCH
         from lapsim.logs import check_lap_against_track
 
-        track = load_track(args.track).resampled(args.ds)
+        track = load_track(args.track)
+        track = track.resampled(ds) if ds else track
         check_lap_against_track(lap, track.length, refused_above=MAX_LENGTH_MISMATCH)
         return track, str(args.track)
-    return track_from_log(lap, ds=args.ds), "from the log (GPS line of its laps)"
+    track = track_from_log(lap, ds=ds or 1.0, gps_smoothing_m=gps_smoothing_m)
+    if track.x is not None:
+        return track, f"from the log: GPS path of lap {lap.number}"
+    source = f"from the log: curvature a_y/v^2 of lap {lap.number} (the lap has no complete GPS path)"
+    _console(args).warn(f"{_file_name(lap.source)}: circuit built {source}")
+    return track, source
+
+
+def _required_channels(track_source: str) -> tuple[str, ...]:
+    """Channels a calibration on this lap cannot do without: the speed, and lat_acc when the
+    circuit is the lap's a_y / v^2."""
+    return ("speed", "lat_acc") if "a_y/v^2" in track_source else ("speed",)
 
 
 def _cmd_build_fmu(args) -> int:
@@ -107,17 +210,26 @@ def _cmd_build_fmu(args) -> int:
 
     if args.all and args.out:
         raise LapsimError("--out names one FMU; it cannot be used with --all")
+    _check_outputs({"--out": args.out}, {})
     for model in VARIANTS if args.all else [args.model]:
         main_build(model, args.out, args.backend)
     return 0
 
 
+MAX_WOT_DURATION_S = 3600.0   # an hour at full throttle says nothing more than 90 s
+
+
 def _cmd_wot(args) -> int:
+    import math
+
     from lapsim.solvers.fmu import accelerate
     from lapsim.solvers.fmu import CarFmu
-    from lapsim.model import EXAMPLE_VEHICLE, load_vehicle
+    from lapsim.model import EXAMPLE_VEHICLE
 
-    vehicle = load_vehicle(args.vehicle or EXAMPLE_VEHICLE)
+    if not (math.isfinite(args.duration) and 0 < args.duration <= MAX_WOT_DURATION_S):
+        raise LapsimError(f"--duration must be more than 0 and at most {MAX_WOT_DURATION_S:g} s (got {args.duration})")
+    vehicle = _load_vehicle(args, args.vehicle or EXAMPLE_VEHICLE)
+    _console(args).flush()
     run = accelerate(CarFmu(args.fmu), vehicle, duration=args.duration)
     result = {
         "vehicle": vehicle.name,
@@ -138,9 +250,7 @@ def _cmd_compare(args) -> int:
     from pathlib import Path
 
     from lapsim.analysis import compare_lap
-    from lapsim.logs import read_log, select_lap
     from lapsim.reporting import compare_report_html, data_credit, figure_png, speed_trace_figure
-    from lapsim.model import load_vehicle
 
     _check_ds(args.ds)
     which = _lap_choice(args.lap)
@@ -150,18 +260,21 @@ def _cmd_compare(args) -> int:
     except ValueError:
         raise LapsimError(f"--sectors must be a count or comma-separated boundaries in m "
                           f"(got {args.sectors!r})") from None
-    _check_distinct_outputs(report=args.report, json=args.json, speed_plot=args.speed_plot)
+    _check_outputs({"--report": args.report, "--json": args.json, "--speed-plot": args.speed_plot},
+                   {"--log": args.log, "--vehicle": args.vehicle, "--track": args.track})
 
-    log = read_log(args.log)
-    lap = select_lap(log, which)
-    vehicle = load_vehicle(args.vehicle)
+    log = _read_log(args, args.log)
+    lap = _select_lap(args, log, which, args.log)
+    vehicle = _load_vehicle(args, args.vehicle)
     track, track_source = _track_for(args, lap)
+    _circuit_notes(args, lap, track)
     if args.method == "fmu":
         try:
             from lapsim.solvers.fmu import drive_lap
         except ImportError:
             raise LapsimError("--method fmu needs lapsim.solvers.fmu.drive_lap, which this installation does not "
                               "have yet; use --method qss") from None
+        _console(args).flush()
         simulated = drive_lap(track, vehicle)
     else:
         from lapsim.solvers.qss import solve_qss
@@ -169,6 +282,7 @@ def _cmd_compare(args) -> int:
         simulated = solve_qss(track, vehicle)
     comparison = compare_lap(lap, simulated, sectors=sectors, ds=args.ds, track_length=track.length)
     metrics = comparison.metrics
+    _console(args).warn_all(comparison.notes)
 
     # everything is rendered before the first file is written: a failure writes nothing
     meta = log.metadata
@@ -179,7 +293,7 @@ def _cmd_compare(args) -> int:
                   "sectors": args.sectors}
     report_text = compare_report_html(comparison, lap, track, vehicle, source=source,
                                       credit=args.credit or data_credit(args.log), parameters=parameters,
-                                      notes=log.warnings)
+                                      notes=_console(args).said)
     json_text = json.dumps(metrics, indent=2) + "\n" if args.json else None
     png = figure_png(speed_trace_figure(comparison)) if args.speed_plot else None
 
@@ -189,41 +303,27 @@ def _cmd_compare(args) -> int:
     return 0
 
 
-def _check_outputs_not_inputs(inputs, outputs) -> None:
-    """Refuse an output option naming one of the run's input files (given as option_name=path dicts)."""
-    from pathlib import Path
-
-    given = {Path(p).resolve(): name for name, paths in inputs.items() for p in paths if p}
-    for name, path in outputs.items():
-        if path and Path(path).resolve() in given:
-            raise LapsimError(f"--{name.replace('_', '-')} {path} is the {given[Path(path).resolve()]} input: "
-                              f"choose another output file")
-
-
 def _cmd_corners(args) -> int:
     from pathlib import Path
 
     from lapsim.analysis import corner_map_figure, corner_report, corners_html, load_corner_names
-    from lapsim.logs import read_log, select_lap, split_laps
-    from lapsim.model import load_vehicle
+    from lapsim.logs import select_lap, split_laps
     from lapsim.reporting import data_credit, figure_png
     from lapsim.solvers.qss import solve_qss
 
     _check_ds(args.ds)
     which = _lap_choice(args.lap, allow_all=True)
-    outputs = dict(json=args.json, report=args.report, csv=args.csv, map_plot=args.map_plot)
-    _check_distinct_outputs(**outputs)
-    _check_outputs_not_inputs({"--log": args.log, "--vehicle": [args.vehicle], "--track": [args.track],
-                               "--names": [args.names]}, outputs)
+    _check_outputs({"--json": args.json, "--report": args.report, "--csv": args.csv, "--map-plot": args.map_plot},
+                   {"--log": args.log, "--vehicle": args.vehicle, "--track": args.track, "--names": args.names})
     names = load_corner_names(args.names) if args.names else {}
     laps = []
     for path in args.log:
-        log = read_log(path)
+        log = _read_log(args, path)
         laps += split_laps(log) if which == "all" else [select_lap(log, which)]
     if not laps:
         raise LapsimError(f"{', '.join(map(str, args.log))}: no complete lap")
     reference = min(range(len(laps)), key=lambda i: laps[i].lap_time)
-    vehicle = load_vehicle(args.vehicle)
+    vehicle = _load_vehicle(args, args.vehicle)
     track, track_source = _track_for(args, laps[reference])
     simulated = solve_qss(track, vehicle)
     report = corner_report(laps, simulated, track, reference=reference, ds=args.ds, names=names,
@@ -286,13 +386,13 @@ def _cmd_circuit(args) -> int:
 
     from lapsim.analysis import circuit_fingerprint, closest_known, known_circuits, side_by_side
     from lapsim.logs import read_log, select_lap
-    from lapsim.model import EXAMPLE_VEHICLE, load_track, load_vehicle
+    from lapsim.model import EXAMPLE_VEHICLE, load_track
 
     _check_ds(args.ds)
     which = _lap_choice(args.lap)
-    _check_outputs_not_inputs({"--track": [args.track], "--log": [args.log], "--vehicle": [args.vehicle],
-                               "--compare": args.compare or []}, {"json": args.json})
-    vehicle = load_vehicle(args.vehicle or EXAMPLE_VEHICLE)
+    _check_outputs({"--json": args.json}, {"--track": args.track, "--log": args.log, "--vehicle": args.vehicle,
+                                            "--compare": args.compare})
+    vehicle = _load_vehicle(args, args.vehicle or EXAMPLE_VEHICLE)
     if args.track:
         track = load_track(args.track)
         main = circuit_fingerprint(track.resampled(args.ds), vehicle, name=track.name or Path(args.track).stem)
@@ -330,10 +430,11 @@ def _cmd_circuit(args) -> int:
 
 def _cmd_lap(args) -> int:
     from lapsim.model import load_track
-    from lapsim.model import load_vehicle
 
+    _check_outputs({"--out": args.out, "--plot": args.plot},
+                   {"--track": args.track, "--vehicle": args.vehicle, "--fmu": args.fmu})
     track = load_track(args.track)
-    vehicle = load_vehicle(args.vehicle)
+    vehicle = _load_vehicle(args, args.vehicle)
     if args.method == "qss":
         from lapsim.solvers.qss import solve_qss
 
@@ -342,6 +443,7 @@ def _cmd_lap(args) -> int:
         from lapsim.solvers.fmu import drive_lap
         from lapsim.solvers.fmu import CarFmu
 
+        _console(args).flush()
         result = drive_lap(track, vehicle, CarFmu(args.fmu) if args.fmu else None)
     plot = None
     if args.plot:
@@ -389,20 +491,26 @@ def _cmd_synth(args) -> int:
 
     from lapsim.analysis import NOISELESS, SENSOR_PRESETS, synthesize, write_synthetic_log
     from lapsim.model import load_track
-    from lapsim.model import load_vehicle
 
+    if args.laps < 1:
+        raise LapsimError(f"--laps must be at least 1 (got {args.laps})")
+    _check_outputs({"--out": args.out}, {"--track": args.track, "--vehicle": args.vehicle})
     track = load_track(args.track)
-    vehicle = load_vehicle(args.vehicle)
+    vehicle = _load_vehicle(args, args.vehicle)
     effects = _parse_effects(args.effect)
     if effects:
         vehicle = vehicle.with_params(effects={**vehicle.effects, **effects})
+    _console(args).flush()
     sensors = NOISELESS if args.noiseless else SENSOR_PRESETS[args.sensors]
     overrides = {name: value for name, value in (("gps_white_m", args.gps_white), ("gps_rate_hz", args.gps_rate))
                  if value is not None}
     if overrides:
         sensors = dataclasses.replace(sensors, **overrides)
     session = synthesize(track, vehicle, laps=args.laps, seed=args.seed, sensors=sensors)
-    write_synthetic_log(args.out, session, args.format)
+    try:
+        write_synthetic_log(args.out, session, args.format)
+    except OSError as error:
+        raise LapsimError(f"cannot write {args.out}: {error.strerror or error}") from None
     print(f"wrote {args.out}: {args.laps} laps, lap times " + ", ".join(f"{t:.3f}" for t in session.lap_times) + " s")
     return 0
 
@@ -410,36 +518,42 @@ def _cmd_synth(args) -> int:
 def _cmd_diagnose(args) -> int:
     import json as json_module
     import sys as _sys
+    import tempfile
     from pathlib import Path
 
     from lapsim.calibrate import laps_on_grid, diagnose, diagnosis_html, track_with_log_elevation
-    from lapsim.logs import read_log, split_laps, track_from_log
-    from lapsim.model import load_track
-    from lapsim.model import load_vehicle
+    from lapsim.logs import split_laps
 
-    _check_distinct_outputs(json=args.json, report=args.report, out=args.out, fmu_out=args.fmu_out,
-                            figure=args.figure)
-    vehicle = load_vehicle(args.vehicle)
-    laps = split_laps(read_log(args.log))
-    if not laps:
-        raise LapsimError(f"{args.log}: no complete lap in the log")
-    holdout = split_laps(read_log(args.holdout_log)) if args.holdout_log else None
-    fastest = min(laps, key=lambda lap: lap.lap_time)
-    if args.track:
-        from lapsim.analysis import MAX_LENGTH_MISMATCH
-        from lapsim.logs import check_lap_against_track
-
-        track = load_track(args.track)
-        check_lap_against_track(fastest, track.length, refused_above=MAX_LENGTH_MISMATCH)
-    else:
-        track = track_from_log(fastest, gps_smoothing_m=args.gps_smoothing)
-    track = track_with_log_elevation(track, fastest)
-    say = (lambda message: print(f"diagnose: {message}", file=_sys.stderr)) if not args.quiet else None
+    _refuse_empty(args, "--json", "--out", "--fmu-out")
     json_path = Path(args.json)
     vehicle_out = Path(args.out) if args.out else json_path.with_suffix(".vehicle.toml")
     fmu_out = Path(args.fmu_out) if args.fmu_out else json_path.with_suffix(".fmu")
-    result = diagnose(track, vehicle, laps, holdout, fmu_check=not args.no_fmu_check,
-                      variant_fmu=fmu_out, progress=say)
+    _check_outputs({"--json": json_path, "--report": args.report, "--out": vehicle_out,
+                    "--fmu-out": None if args.no_fmu_check else fmu_out, "--figure": args.figure},
+                   {"--log": args.log, "--vehicle": args.vehicle, "--track": args.track,
+                    "--holdout-log": args.holdout_log})
+    vehicle = _load_vehicle(args, args.vehicle)
+    laps = split_laps(_read_log(args, args.log))
+    if not laps:
+        raise LapsimError(f"{args.log}: no complete lap in the log")
+    holdout = split_laps(_read_log(args, args.holdout_log)) if args.holdout_log else None
+    for lap in laps + (holdout or []):
+        _console(args).warn_all(lap.warnings, f"{_file_name(lap.source)}: ")
+    fastest = min(laps, key=lambda lap: lap.lap_time)
+    track, track_source = _track_for(args, fastest, gps_smoothing_m=args.gps_smoothing)
+    for lap in laps + (holdout or []):
+        _check_gaps(args, lap, lap.source, _required_channels(track_source), refuse=True)
+    _circuit_notes(args, fastest, track)
+    track = track_with_log_elevation(track, fastest)
+    say = _progress(args, "diagnose", quiet=args.quiet)
+    # the variant FMU is built in a scratch folder and written with the other outputs at the end
+    scratch = tempfile.TemporaryDirectory(prefix="lapsim-diagnose-")
+    with scratch:
+        result = diagnose(track, vehicle, laps, holdout, fmu_check=not args.no_fmu_check,
+                          variant_fmu=Path(scratch.name) / fmu_out.name, progress=say)
+        fmu_bytes = result.variant_fmu.read_bytes() if result.variant_fmu else None
+    if fmu_bytes is not None:
+        result.variant_fmu = fmu_out
     summary = result.to_json()
     summary["vehicle_file"] = str(vehicle_out)
     page = diagnosis_html(result, track, laps_on_grid([fastest], track)[0], f"Diagnosis: {Path(args.log).name}") \
@@ -452,13 +566,13 @@ def _cmd_diagnose(args) -> int:
         figure = figure_png(candidates_figure(result))
     _write_outputs([(vehicle_out, _vehicle_text(result.extended_vehicle)),
                     (json_path, json_module.dumps(summary, indent=2, default=float)),
-                    (args.report, page), (args.figure, figure)])
+                    (args.report, page), (args.figure, figure), (fmu_out, fmu_bytes)])
     for key in ("cause", "parameter", "value", "uncertainty", "rmse_before_kmh", "rmse_after_kmh",
                 "lap_time_error_before_pct", "lap_time_error_after_pct"):
         value = summary[key]
         print(f"{key}: {value:.4g}" if isinstance(value, float) else f"{key}: {value}")
     if "error" in summary["fmu_check"]:
-        print(f"warning: {summary['fmu_check']['error']}", file=_sys.stderr)
+        _console(args).warn(summary["fmu_check"]["error"])
     return 0
 
 
@@ -466,51 +580,66 @@ def _cmd_estimate(args) -> int:
     from pathlib import Path
 
     from lapsim.analysis import compare_lap
-    from lapsim.calibrate import calibrate, parse_range, report_html, result_json, train_test_checks
-    from lapsim.logs import read_log, select_lap, track_from_log
+    from lapsim.calibrate import calibrate, check_resumable, parse_range, report_html, result_json, train_test_checks
+    from lapsim.logs import track_from_log
     from lapsim.solvers.qss import solve_qss
     from lapsim.model import load_track
-    from lapsim.model import dumps_toml, load_vehicle, vehicle_from_dict, vehicle_to_dict
+    from lapsim.model import dumps_toml, vehicle_from_dict, vehicle_to_dict
 
     _check_ds(args.ds)
     if args.test_track and not args.test_log:
         raise LapsimError("--test-track needs --test-log")
-    _check_distinct_outputs(out=args.out, json=args.json, report=args.report)
     ranges = dict(parse_range(item) for item in args.range or [])
     params = args.params.strip()
     params = "auto" if params.lower() == "auto" else [p for p in params.split(",") if p.strip()]
     if args.doe_runs < 0 or (params == "auto" and args.doe_runs == 0):
         raise LapsimError("--doe-runs must be >= 0, and > 0 with --params auto")
+    input_paths = {"--log": args.log, "--vehicle": args.vehicle, "--track": args.track,
+                   "--test-log": args.test_log, "--test-track": args.test_track}
+    _refuse_empty(args, "--run-dir")
+    _check_outputs({"--out": args.out, "--json": args.json, "--report": args.report}, input_paths)
     run_dir = Path(args.run_dir) if args.run_dir else Path(args.out).with_name(Path(args.out).stem + ".estimate-run")
+    if run_dir.exists() and not run_dir.is_dir():
+        raise LapsimError(f"--run-dir {run_dir} exists and is not a folder")
+    # the run folder holds caches only; a probe file in it checks that it can be written
+    _check_outputs({"--run-dir": run_dir / "manifest.json"}, input_paths)
+    if args.resume:
+        check_resumable(run_dir)
 
-    log = read_log(args.log)
-    lap = select_lap(log, _lap_choice(args.lap))
-    vehicle = load_vehicle(args.vehicle)
+    log = _read_log(args, args.log)
+    lap = _select_lap(args, log, _lap_choice(args.lap), args.log)
+    vehicle = _load_vehicle(args, args.vehicle)
     track, track_source = _track_for(args, lap)
+    _check_gaps(args, lap, args.log, _required_channels(track_source), refuse=True)
+    _circuit_notes(args, lap, track)
     test = None
     if args.test_log:
-        test_lap = select_lap(read_log(args.test_log), _lap_choice(args.test_lap, "--test-lap"))
+        test_lap = _select_lap(args, _read_log(args, args.test_log), _lap_choice(args.test_lap, "--test-lap"),
+                               args.test_log)
         if args.test_track:
             test_track = load_track(args.test_track).resampled(args.ds)
         elif args.track:
             test_track = track
         else:
             test_track = track_from_log(test_lap, ds=args.ds)
+        _check_gaps(args, test_lap, args.test_log, ("speed",), refuse=False)
+        _circuit_notes(args, test_lap, test_track)
         test = (test_track, test_lap)
 
     quiet = args.quiet
-    say = (lambda msg: None) if quiet else (lambda msg: print(f"lapsim estimate: {msg}", file=sys.stderr))
+    # the warnings show once the first Monte Carlo chunk is in: the cluster and the run folder work
+    say = _progress(args, "lapsim estimate", quiet=quiet, flush=False)
     cal = calibrate(track, vehicle, lap, params=params, ranges=ranges, samples=args.samples, seed=args.seed,
                     chunk_size=args.chunk, run_dir=run_dir, resume=args.resume, dask=args.dask,
                     progress=False if quiet else None, explore=args.doe_runs > 0, doe_design=args.doe_design,
-                    doe_runs=max(args.doe_runs, 1), log=say)
+                    doe_runs=max(args.doe_runs, 1), log=say, on_chunk=lambda _chunk: _console(args).flush())
     say("train/test checks (QSS" + (")" if args.no_fmu else ", FMU driver)"))
     checks, notes = train_test_checks(vehicle, cal.vehicle, (track, lap), test, fmu=not args.no_fmu, ds=args.ds)
     inputs = {"log": str(args.log), "lap": lap.number, "lap_time_measured_s": lap.lap_time,
               "vehicle": str(args.vehicle), "track": track_source, "ds_m": args.ds,
               "test_log": str(args.test_log) if args.test_log else None,
               "test_lap": test[1].number if test else None}
-    doc = result_json(cal, checks, inputs=inputs, extra_warnings=notes)
+    doc = result_json(cal, checks, inputs=inputs, extra_warnings=_console(args).said + notes)
 
     # everything is rendered before the first file is written: a failure writes nothing
     header = [f"# calibrated by lapsim estimate from {Path(args.log).name} lap {lap.number} "
@@ -549,8 +678,7 @@ def _cmd_estimate(args) -> int:
             if m and "error" not in m:
                 print(f"{label} {key.replace('_', ' ')}: lap_time_error_pct {m['lap_time_error_pct']:+.3f}, "
                       f"speed_rmse_kmh {m['speed_rmse_kmh']:.3f}")
-    for w in doc["warnings"]:
-        print(f"warning: {w}", file=sys.stderr)
+    _console(args).warn_all(doc["warnings"])
     return 0
 
 
@@ -564,8 +692,10 @@ def _cmd_identify(args) -> int:
     which = _lap_choice(args.lap, allow_all=True)
     if not math.isfinite(args.mass_kg):
         raise LapsimError(f"--mass-kg must be a finite number of kg (got {args.mass_kg})")
-    _check_distinct_outputs(out=args.out, report=args.report, json=args.json)
-    result = identify_log(args.log, args.mass_kg, drive=args.drive, base=args.base, lap=which,
+    _check_outputs({"--out": args.out, "--report": args.report, "--json": args.json},
+                   {"--log": args.log, "--base": args.base})
+    base = _load_vehicle(args, args.base) if args.base else None
+    result = identify_log(_read_log(args, args.log), args.mass_kg, drive=args.drive, base=base, lap=which,
                           final_drive=args.final_drive)
     # everything is rendered before the first file is written: a failure writes nothing
     parameters = {"log": str(args.log), "data": result.data_label, "mass [kg]": args.mass_kg,
@@ -588,10 +718,9 @@ def _cmd_identify(args) -> int:
 
 
 def _cmd_textbook(args) -> int:
-    from ..textbook import report_html, results_json, run_examples, summary_lines
+    from lapsim.textbook import report_html, results_json, run_examples, summary_lines
 
-    _check_distinct_outputs(json=args.json, report=args.report)
-    _check_writable(json=args.json, report=args.report)
+    _check_outputs({"--json": args.json, "--report": args.report}, {})
     results = run_examples()
     print("\n".join(summary_lines(results)))
     _write_outputs([(args.json, results_json(results) if args.json else None),
@@ -599,11 +728,74 @@ def _cmd_textbook(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="lapsim", description=__doc__.splitlines()[0])
-    commands = parser.add_subparsers(dest="command", required=True)
+class _Parser(argparse.ArgumentParser):
+    """argparse with the command line's error style: one line on stderr, exit 2."""
 
-    build = commands.add_parser("build-fmu", help="compile the Modelica library to FMUs (FMI 3.0 in fmu/, FMI 2.0 in fmu/fmi2/)")
+    def error(self, message):
+        print(f"{self.prog}: error: {' '.join(str(message).split())} (see {self.prog} --help)", file=sys.stderr)
+        raise SystemExit(2)
+
+
+# One description and one example per subcommand, shown by --help (paths as in the repository).
+_HELP = {
+    "build-fmu": ("Compile the Modelica library (modelica/LapSim) to an FMU: pymoca, causalization, casadi, C, "
+                  "zip; or OpenModelica when omc is on PATH.",
+                  "lapsim build-fmu --all"),
+    "wot": ("Wide-open-throttle standing start of a vehicle through the FMU; prints 0-100 km/h and the top "
+            "speed.",
+            "lapsim wot --vehicle python/lapsim/data/superfj.toml --duration 60 --json"),
+    "compare": ("Simulate a logged lap and compare it with the log on one distance grid: lap time, speed "
+                "RMSE, sector deltas, an HTML report.  Warns when the circuit does not match the log.",
+                "lapsim compare --log fuji.csv --vehicle python/lapsim/data/superfj.toml --report fuji.html"),
+    "lap": ("Simulate one lap of a circuit: the quasi-steady solver (milliseconds) or the driver lapping "
+            "the FMU.",
+            "lapsim lap --track python/lapsim/data/example_circuit.csv --vehicle "
+            "python/lapsim/data/touring_car.toml --out lap.csv"),
+    "synth": ("Write a measured-like logger export (AiM or MoTeC CSV) of laps driven by the model, with "
+              "sensor noise, dropouts and driver variability.",
+              "lapsim synth --track python/lapsim/data/example_circuit.csv --vehicle "
+              "python/lapsim/data/touring_car.toml --laps 3 --out synth.csv"),
+    "diagnose": ("Find what the model gets wrong on a log, name the missing effect, fit it and measure the "
+                 "gain on held-out data.",
+                 "lapsim diagnose --log session.csv --vehicle python/lapsim/data/superfj.toml --json diag.json"),
+    "estimate": ("Calibrate vehicle parameters (Cd, driveline efficiency, tyre grip...) on a logged lap: "
+                 "design exploration, OLHS Monte Carlo, least squares, uncertainties, train/test checks.  A lap "
+                 "with a gap of more than 2 s in the speed is refused unless --allow-gaps.",
+                 "lapsim estimate --log fuji.csv --vehicle python/lapsim/data/superfj.toml --out fitted.toml "
+                 "--report fit.html"),
+    "corners": ("The lap corner by corner: braking point, entry, apex and exit speed and segment time, measured "
+                "against simulated, over one or more logs; the theoretical best lap.",
+                "lapsim corners --log fuji.csv --vehicle python/lapsim/data/superfj.toml --json corners.json "
+                "--report corners.html"),
+    "circuit": ("What a circuit demands (phases, braking, corner speeds, top speed, lap-time sensitivity) from a "
+                "circuit file or a log, and the closest known circuit.",
+                "lapsim circuit --track python/lapsim/data/example_circuit.csv --json circuit.json"),
+    "textbook": ("Run the textbook's worked examples through the FMUs and set them beside the book's figures.",
+                 "lapsim textbook --report textbook.html"),
+    "identify": ("Make a vehicle file from a log: gears, torque curve, drag, rolling resistance, grip and "
+                 "brakes, with sources and uncertainties.",
+                 "lapsim identify --log fuji.csv --mass-kg 490 --out identified.toml --report identified.html"),
+}
+
+
+def _subcommand(commands, name: str, help_text: str):
+    description, example = _HELP[name]
+    return commands.add_parser(name, help=help_text, description=description, epilog=f"example:\n  {example}",
+                               formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from lapsim import __version__
+
+    parser = _Parser(prog="lapsim", description=__doc__.splitlines()[0],
+                     epilog="example:\n  lapsim lap --track python/lapsim/data/example_circuit.csv "
+                            "--vehicle python/lapsim/data/touring_car.toml\n\n"
+                            "lapsim COMMAND --help describes each command.",
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"lapsim {__version__}")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
+
+    build = _subcommand(commands, "build-fmu", "compile the Modelica library to FMUs (FMI 3.0 in fmu/, FMI 2.0 in fmu/fmi2/)")
     build.add_argument("--model", default="LapSim.Vehicles.PointMassCar", help="Modelica class to compile")
     build.add_argument("--out", default=None, help="one FMI 3.0 FMU at this path (default: both versions under fmu/)")
     build.add_argument("--all", action="store_true", help="build every model of the build table (lapsim.build.VARIANTS)")
@@ -611,14 +803,14 @@ def build_parser() -> argparse.ArgumentParser:
                        help="auto uses omc when it is on PATH, else pymoca + casadi")
     build.set_defaults(run=_cmd_build_fmu)
 
-    wot = commands.add_parser("wot", help="wide-open-throttle standing start through the FMU")
+    wot = _subcommand(commands, "wot", "wide-open-throttle standing start through the FMU")
     wot.add_argument("--vehicle", default=None, help="vehicle TOML (default: the bundled touring car)")
     wot.add_argument("--fmu", default=None, help="FMU path (default fmu/LapSim_PointMassCar.fmu)")
     wot.add_argument("--duration", type=float, default=90.0, help="simulated time, s")
     wot.add_argument("--json", action="store_true", help="print a JSON object")
     wot.set_defaults(run=_cmd_wot)
 
-    compare = commands.add_parser("compare", help="simulate a logged lap and compare: metrics, HTML report")
+    compare = _subcommand(commands, "compare", "simulate a logged lap and compare: metrics, HTML report")
     compare.add_argument("--log", required=True, help="logger export (AiM / MoTeC / plain CSV)")
     compare.add_argument("--vehicle", required=True, help="vehicle TOML")
     where = compare.add_mutually_exclusive_group()
@@ -635,7 +827,7 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("--credit", default=None, help="data credit line (default: from SOURCE.md beside the log)")
     compare.set_defaults(run=_cmd_compare)
 
-    lap = commands.add_parser("lap", help="simulate one lap: quasi-steady solver or the driver lapping the FMU")
+    lap = _subcommand(commands, "lap", "simulate one lap: quasi-steady solver or the driver lapping the FMU")
     lap.add_argument("--track", required=True, help="segments CSV (type,length_m,radius_m) or XY CSV (x_m,y_m)")
     lap.add_argument("--vehicle", required=True, help="vehicle TOML")
     lap.add_argument("--method", default="qss", choices=["qss", "fmu"], help="qss (milliseconds) or fmu (driver in closed loop)")
@@ -645,7 +837,7 @@ def build_parser() -> argparse.ArgumentParser:
     lap.add_argument("--json", action="store_true", help="print a JSON object")
     lap.set_defaults(run=_cmd_lap)
 
-    synth = commands.add_parser("synth", help="write a measured-like log from the model and the driver")
+    synth = _subcommand(commands, "synth", "write a measured-like log from the model and the driver")
     synth.add_argument("--track", required=True, help="circuit file")
     synth.add_argument("--vehicle", required=True, help="vehicle TOML (its [effects] are in the data)")
     synth.add_argument("--effect", action="append", help="hide an effect: effect.parameter=value (repeatable)")
@@ -653,15 +845,15 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--seed", type=int, default=0, help="seed of the noise, dropouts and driver variability")
     synth.add_argument("--format", default="aim", choices=["aim", "motec"], help="logger export format")
     synth.add_argument("--noiseless", action="store_true", help="no sensor noise, no dropouts, an ideal driver")
+    synth.add_argument("--out", required=True, help="CSV to write")
     synth.add_argument("--sensors", default="default", choices=["default", "noiseless", "cheap-10hz", "gnss-25hz",
                                                                 "phone-5hz", "wheel-speed-3pct"],
                        help="logger noise model (lapsim.analysis.SENSOR_PRESETS)")
     synth.add_argument("--gps-white", type=float, default=None, help="white GPS position noise, m per axis")
     synth.add_argument("--gps-rate", type=float, default=None, help="GPS fix rate, Hz (other channels: 20 Hz)")
-    synth.add_argument("--out", required=True, help="CSV to write")
     synth.set_defaults(run=_cmd_synth)
 
-    diag = commands.add_parser("diagnose", help="find what the model gets wrong, name the cause, measure the gain")
+    diag = _subcommand(commands, "diagnose", "find what the model gets wrong, name the cause, measure the gain")
     diag.add_argument("--log", required=True, help="logger export with one or more laps")
     diag.add_argument("--vehicle", required=True, help="vehicle TOML (the base model)")
     diag.add_argument("--track", default=None, help="circuit file (default: from the log's GPS)")
@@ -674,9 +866,11 @@ def build_parser() -> argparse.ArgumentParser:
     diag.add_argument("--no-fmu-check", action="store_true", help="skip the FMU driver lap before/after")
     diag.add_argument("--figure", default=None, help="write the candidates figure as PNG")
     diag.add_argument("--quiet", action="store_true", help="no progress messages")
+    diag.add_argument("--allow-gaps", action="store_true",
+                      help="use laps with gaps of more than 2 s in the speed (left out of the fit)")
     diag.set_defaults(run=_cmd_diagnose)
 
-    est = commands.add_parser("estimate", help="calibrate Cd, eta, mu (or others) on a logged lap: DOE, OLHS Monte "
+    est = _subcommand(commands, "estimate", "calibrate Cd, eta, mu (or others) on a logged lap: DOE, OLHS Monte "
                                                 "Carlo, least squares, uncertainties, train/test")
     est.add_argument("--log", required=True, help="training log (AiM / MoTeC / plain CSV)")
     est.add_argument("--vehicle", required=True, help="vehicle TOML to start from")
@@ -706,12 +900,14 @@ def build_parser() -> argparse.ArgumentParser:
     est.add_argument("--ds", type=float, default=1.0, help="grid step, m")
     est.add_argument("--no-fmu", action="store_true", help="skip the final check through the FMU driver lap")
     est.add_argument("--quiet", action="store_true", help="no progress bar and no progress messages")
+    est.add_argument("--allow-gaps", action="store_true",
+                     help="calibrate on a lap with gaps of more than 2 s in the speed (left out of the fit)")
     est.add_argument("--out", required=True, help="calibrated vehicle TOML to write")
     est.add_argument("--json", default=None, help="write the estimates, uncertainties and checks as JSON here")
     est.add_argument("--report", default=None, help="write an HTML report here (figures embedded)")
     est.set_defaults(run=_cmd_estimate)
 
-    ident = commands.add_parser("identify", help="make a vehicle file from a log: gears, torque curve, drag, "
+    ident = _subcommand(commands, "identify", "make a vehicle file from a log: gears, torque curve, drag, "
                                                  "rolling resistance, grip, brakes, with sources and uncertainties")
     ident.add_argument("--log", required=True, help="logger export (AiM / MoTeC / plain CSV)")
     ident.add_argument("--mass-kg", required=True, type=float, help="vehicle mass with the driver, kg")
@@ -726,7 +922,7 @@ def build_parser() -> argparse.ArgumentParser:
     ident.add_argument("--json", default=None, help="write every value, its source and uncertainty as JSON here")
     ident.set_defaults(run=_cmd_identify)
 
-    corners = commands.add_parser("corners", help="the lap corner by corner: braking point, entry, apex and exit "
+    corners = _subcommand(commands, "corners", "the lap corner by corner: braking point, entry, apex and exit "
                                                    "speed, segment time, measured against simulated")
     corners.add_argument("--log", required=True, action="append", help="logger export (repeat for several logs)")
     corners.add_argument("--vehicle", required=True, help="vehicle TOML")
@@ -743,7 +939,7 @@ def build_parser() -> argparse.ArgumentParser:
     corners.add_argument("--map-plot", default=None, help="write the corner map as PNG here")
     corners.set_defaults(run=_cmd_corners)
 
-    circuit = commands.add_parser("circuit", help="what a circuit demands: phases, braking, corner speeds, top "
+    circuit = _subcommand(commands, "circuit", "what a circuit demands: phases, braking, corner speeds, top "
                                                    "speed, lap-time sensitivity; the closest known circuit")
     which = circuit.add_mutually_exclusive_group(required=True)
     which.add_argument("--track", default=None, help="circuit file: fingerprint of the simulated lap")
@@ -755,40 +951,89 @@ def build_parser() -> argparse.ArgumentParser:
     circuit.add_argument("--ds", type=float, default=1.0, help="grid step, m")
     circuit.add_argument("--json", required=True, help="fingerprint JSON to write")
     circuit.set_defaults(run=_cmd_circuit, track_from_log=False)
-    textbook = commands.add_parser("textbook", help="run the textbook's worked examples through the FMUs, "
+    textbook = _subcommand(commands, "textbook", "run the textbook's worked examples through the FMUs, "
                                                     "beside the book's figures")
     textbook.add_argument("--json", default=None, help="write every example's figures as JSON here")
     textbook.add_argument("--report", default=None, help="write an HTML report with the example plots here")
     textbook.set_defaults(run=_cmd_textbook)
 
+
     return parser
 
 
-def _warning_printer(command: str, fallback):
-    """showwarning that prints a LapsimWarning as one plain line on stderr, others as Python does."""
-    def show(message, category, filename, lineno, file=None, line=None):
-        if issubclass(category, LapsimWarning):
-            print(f"lapsim {command}: warning: {message}", file=sys.stderr)
-        else:
-            fallback(message, category, filename, lineno, file, line)
+def _one_line(text) -> str:
+    return " ".join(str(text).split())
 
-    return show
+
+def _show_warning(message, category, filename, lineno, file=None, line=None, *, console: _Console):
+    """Python warnings from the libraries: numbered one-line warnings like the others."""
+    console.warn(str(message) if issubclass(category, LapsimWarning) else f"{category.__name__}: {message}")
+
+
+@contextlib.contextmanager
+def _noting_interrupts(seen: list):
+    """Ctrl-C raises KeyboardInterrupt as usual and is also noted in ``seen``: a library that
+    turns it into its own error (fmpy's CVode reports a failed callback) is still an interrupt."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def on_sigint(signum, frame):
+        seen.append(signum)
+        raise KeyboardInterrupt
+
+    def unraisable(report, default=sys.unraisablehook):
+        # an interrupt inside a C callback (fmpy's CVode) cannot propagate: Python would print its
+        # traceback as "Exception ignored"; the library's own error that follows ends the run
+        if not isinstance(report.exc_value, KeyboardInterrupt):
+            default(report)
+
+    previous = signal.signal(signal.SIGINT, on_sigint)
+    previous_hook, sys.unraisablehook = sys.unraisablehook, unraisable
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        sys.unraisablehook = previous_hook
 
 
 def main(argv: list[str] | None = None) -> int:
+    import functools
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.console = _Console(args.command)
+    name = f"lapsim {args.command}"
+    interrupts: list = []
     try:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), _noting_interrupts(interrupts):
             warnings.simplefilter("default")
-            warnings.showwarning = _warning_printer(args.command, warnings.showwarning)
-            return args.run(args)
+            warnings.showwarning = functools.partial(_show_warning, console=args.console)
+            code = args.run(args)
+        args.console.flush()
+        return code
     except LapsimError as error:
-        print(f"lapsim {args.command}: error: {error}", file=sys.stderr)
-        return 2
+        print(f"{name}: error: {_one_line(error)}", file=sys.stderr)
+    except OSError as error:
+        # a file the command reads or writes, refused by the system: the user's to fix, not a bug
+        if error.filename is None:
+            raise
+        print(f"{name}: error: {error.filename}: {error.strerror or _one_line(error)}", file=sys.stderr)
+    except MemoryError:
+        print(f"{name}: error: out of memory: the request is too large for this machine "
+              f"(a smaller --samples, a larger --ds?)", file=sys.stderr)
     except KeyboardInterrupt:
-        print(f"lapsim {args.command}: interrupted", file=sys.stderr)
+        print(f"{name}: interrupted", file=sys.stderr)
         return 130
+    except Exception:
+        if interrupts:
+            print(f"{name}: interrupted", file=sys.stderr)
+            return 130
+        raise
+    return 2
 
 
 if __name__ == "__main__":
