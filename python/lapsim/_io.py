@@ -124,7 +124,7 @@ def write_all(outputs) -> list[Path]:
             current = path
             os.replace(tmp, path)
             renamed.append(path)
-    except OSError as error:
+    except BaseException as error:               # an OSError, or an interrupt in the middle
         for path in renamed:                      # undo the renames done so far
             old = backups.get(path)
             try:
@@ -136,6 +136,8 @@ def write_all(outputs) -> list[Path]:
             if os.path.exists(tmp):
                 os.unlink(tmp)
         _remove_folders(created)
+        if not isinstance(error, OSError):
+            raise
         raise OutputError(f"cannot write {current}: {_problem(error)}") from None
     finally:
         for old in backups.values():

@@ -95,13 +95,12 @@ from lapsim.identify._fits import (
     fit_longitudinal,
     prepare_samples,
 )
-from lapsim.model import EXAMPLE_VEHICLE, MAX_GEARS, MAX_TABLE_POINTS, Vehicle, load_vehicle
+from lapsim.model import EXAMPLE_VEHICLE, MASS_RANGE_KG, MAX_GEARS, MAX_TABLE_POINTS, Vehicle, load_vehicle
 from lapsim.units import G0
 
 __all__ = ["Estimate", "Identification", "identify_vehicle", "identify_log", "MIN_MASS_KG", "MAX_MASS_KG"]
 
-MIN_MASS_KG = 20.0
-MAX_MASS_KG = 100_000.0
+MIN_MASS_KG, MAX_MASS_KG = MASS_RANGE_KG   # one rule: the vehicle file's physical range
 RESOLVED_REL_SE = 0.3          # a c2 estimate with a larger relative standard error is not used
 TABLE_MIN_GAP_RPM = 150.0      # base torque points kept outside the logged range must be this far away
 

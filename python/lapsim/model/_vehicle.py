@@ -43,7 +43,7 @@ MAX_TABLE_POINTS = 16   # ... and a 16-point full-load torque table
 
 # Physical range of a car.  Outside the hard range a value is impossible and an error (a 1e-6 kg
 # car gave a 922,360 s lap); outside the soft range it is implausible and only a warning.
-MASS_RANGE_KG = (10.0, 100_000.0)              # impossible outside
+MASS_RANGE_KG = (20.0, 100_000.0)              # impossible outside (identify uses it too)
 PLAUSIBLE_MASS_KG = (100.0, 5_000.0)           # a kart with its driver .. a heavy truck
 PLAUSIBLE_TORQUE_PER_LITRE = 250.0             # N m/L: turbocharged race engines reach ~200
 PLAUSIBLE_POWER_PER_MASS = 1_200.0             # W/kg: a Formula 1 car with its driver is ~1,000
