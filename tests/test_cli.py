@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from lapsim import __version__
-from lapsim._io import OutputError, check_outputs, write_all
+from lapsim._io import check_outputs, write_all
 from lapsim.cli import _HELP, build_parser, main
-from lapsim.errors import EstimationError, VehicleError
+from lapsim.errors import EstimationError, OutputError, VehicleError
 from lapsim.track import EXAMPLE_TRACK
 from lapsim.vehicle import EXAMPLE_VEHICLE
 
@@ -504,3 +504,20 @@ def test_progress_bar_shows_while_the_workers_run(monkeypatch):
     text = stream.getvalue()
     assert "Monte Carlo:   0%" in text and "0/40" in text       # drawn while both chunks were running
     assert "40/40" in text.split("\r")[-1] or "40/40" in text    # and the finished bar stays
+
+
+def test_python_warnings_are_numbered_one_line_warnings(capsys, work, monkeypatch):
+    import warnings
+
+    import lapsim.cli as cli
+
+    def noisy(args):
+        cli._console(args).warn("first")
+        warnings.warn("something odd\nover two lines", RuntimeWarning)
+        return 0
+
+    monkeypatch.setattr(cli, "_cmd_lap", noisy)
+    code, out, err = run(capsys, "lap", "--track", "circuit.csv", "--vehicle", "car.toml")
+    assert code == 0
+    assert err.splitlines() == ["lapsim lap: warning 1: first",
+                                "lapsim lap: warning 2: RuntimeWarning: something odd over two lines"]

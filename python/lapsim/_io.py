@@ -17,13 +17,9 @@ import os
 import tempfile
 from pathlib import Path
 
-from .errors import LapsimError
+from .errors import OutputError
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "write_all", "check_outputs", "OutputError"]
-
-
-class OutputError(LapsimError):
-    """An output path cannot be written, or clashes with an input or with another output."""
+__all__ = ["atomic_write_bytes", "atomic_write_text", "write_all", "check_outputs"]
 
 
 def _file_mode() -> int:

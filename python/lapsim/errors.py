@@ -35,3 +35,6 @@ class EstimationError(LapsimError):
 
 class LapsimWarning(UserWarning):
     """A result was produced but is doubtful; the message names the number and the fix."""
+
+class OutputError(LapsimError):
+    """An output path cannot be written, or is an input, or names the same file as another output."""

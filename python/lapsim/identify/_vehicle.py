@@ -592,15 +592,16 @@ def identify_vehicle(data, mass, *, drive: str | None = None, base: Vehicle | No
                           source=source, data_label=data_label)
 
 
-def identify_log(path: str | os.PathLike, mass, *, drive: str | None = None,
+def identify_log(path, mass, *, drive: str | None = None,
                  base: str | os.PathLike | Vehicle | None = None, lap: Any = "all",
                  final_drive: float | None = None) -> Identification:
-    """Read a log and identify the vehicle from the whole session (``lap="all"``), the fastest lap or lap N."""
-    from lapsim.logs import read_log, select_lap
+    """Read a log (a path, or a Log already read) and identify the vehicle from the whole session
+    (``lap="all"``), the fastest lap or lap N."""
+    from lapsim.logs import Log, read_log, select_lap
 
     mass = _check_mass(mass)
     base_vehicle = load_vehicle(base) if isinstance(base, (str, os.PathLike)) else base
-    log = read_log(path)
+    log = path if isinstance(path, Log) else read_log(path)
     log.require("time", "speed")
     if isinstance(lap, str) and lap.strip().lower() == "all":
         data, label = log, "all"
