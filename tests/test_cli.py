@@ -521,3 +521,17 @@ def test_python_warnings_are_numbered_one_line_warnings(capsys, work, monkeypatc
     assert code == 0
     assert err.splitlines() == ["lapsim lap: warning 1: first",
                                 "lapsim lap: warning 2: RuntimeWarning: something odd over two lines"]
+
+
+def test_ctrl_c_inside_the_fmu_is_one_line(capsys, work):
+    """SIGINT while CVode runs a callback: fmpy reports a failed callback, the command says 'interrupted'."""
+    import signal
+
+    signal.signal(signal.SIGALRM, lambda *_: os.kill(os.getpid(), signal.SIGINT))
+    signal.setitimer(signal.ITIMER_REAL, 1.5)
+    try:
+        code, out, err = run(capsys, "wot", "--duration", "3600")
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, signal.SIG_DFL)
+    assert code == 130 and err.strip().splitlines() == ["lapsim wot: interrupted"]

@@ -45,7 +45,7 @@ VEHICLES = ["car.toml", "car.toml", "mutant.toml", "trunc.toml", "empty.csv", "c
 TRACKS = ["circuit.csv", "circuit.csv", "mutant_track.csv", "trunc_track.csv", "empty.csv", "car.toml",
           "missing.csv", "adir"]
 OUTPUTS = ["out_a.x", "sub/out_b.x", "out_a.x", "keep.txt", "car.toml", "circuit.csv", GOOD_LOG, "adir",
-           UNWRITABLE, "link_to_car.toml", "./out_c.x"]
+           UNWRITABLE, "link_to_car.toml", "./out_c.x", ""]
 NUMBERS = ["-5", "0", "nan", "inf", "-inf", "1e9", "abc", "", "2", "0.5", "1"]
 LAPS = ["fastest", "all", "7", "0", "-1", "99", "abc", ""]
 

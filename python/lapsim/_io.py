@@ -181,8 +181,11 @@ def check_outputs(outputs: dict, inputs: dict | None = None) -> None:
     (its folder is created when missing, and removed again by this check).  Raises
     :class:`OutputError` naming the option and the file.
     """
-    given_out = [(name, Path(p)) for name, p in outputs.items() if p is not None and str(p) != ""]
-    given_in = [(name, Path(p)) for name, p in (inputs or {}).items() if p is not None and str(p) != ""]
+    for name, p in outputs.items():
+        if p is not None and not str(p).strip():
+            raise OutputError(f"{name}: the file name is empty")
+    given_out = [(name, Path(p)) for name, p in outputs.items() if p is not None]
+    given_in = [(name, Path(p)) for name, p in (inputs or {}).items() if p is not None and str(p).strip()]
     resolved = {}
     for name, path in given_out + given_in:
         try:
