@@ -353,7 +353,7 @@ def test_a_ten_second_speed_gap_is_refused_for_calibration(capsys, work):
     code, out, err = run(capsys, "estimate", "--log", "gap.csv", "--vehicle", "sfj.toml", "--out", "fit.toml")
     error = assert_refused(code, err, "gap.csv", "lap 7", "speed", "10.1 s", "--allow-gaps")
     assert "refused for calibration" in error
-    assert any("speed: 201 missing samples left NaN" in line for line in err.splitlines()[:-1])
+    assert err.strip() == error          # a run that fails before its work prints the error alone
     assert snapshot(work) == before
 
 

@@ -373,16 +373,12 @@ def _top_speed(v: Mapping) -> float | None:
     torque = np.interp(w, speeds, np.asarray(v["engine_torque_table"], float))
     mg = v["mass"] * v["gravity"]
     drag = 0.5 * v["air_density"] * v["drag_coefficient"] * v["frontal_area"]
-    best = None
-    for gear in v["gear_ratios"]:
-        ratio = gear * v["final_drive_ratio"]
-        road = w * v["wheel_radius"] / ratio
-        drive = torque * ratio * v["driveline_efficiency"] / v["wheel_radius"]
-        resistance = mg * (v["rolling_resistance_u0"] + v["rolling_resistance_u1"] * road**2) + drag * road**2
-        moving = drive > resistance
-        if moving.any():
-            best = max(best or 0.0, float(road[moving].max()))
-    return best
+    ratio = np.asarray(v["gear_ratios"], float)[:, None] * v["final_drive_ratio"]   # (gears, 1)
+    road = w * v["wheel_radius"] / ratio                                           # (gears, speeds)
+    drive = torque * ratio * v["driveline_efficiency"] / v["wheel_radius"]
+    resistance = mg * (v["rolling_resistance_u0"] + v["rolling_resistance_u1"] * road**2) + drag * road**2
+    moving = drive > resistance
+    return float(road[moving].max()) if moving.any() else None
 
 
 def top_speed_estimate(vehicle: Vehicle) -> float:
