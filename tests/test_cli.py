@@ -535,3 +535,37 @@ def test_ctrl_c_inside_the_fmu_is_one_line(capsys, work):
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, signal.SIG_DFL)
     assert code == 130 and err.strip().splitlines() == ["lapsim wot: interrupted"]
+
+
+@needs_fuji
+@pytest.mark.slow
+def test_estimate_shows_its_progress_bar_on_a_terminal(work):
+    """The real command with stderr on a pseudo-terminal (80 columns): the bar is drawn while the
+    Monte Carlo runs (0 % with a running clock), not only at the end, and is left on the screen."""
+    import fcntl
+    import pty
+    import struct
+    import subprocess
+    import termios
+
+    leader, follower = pty.openpty()
+    fcntl.ioctl(follower, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 80, 0, 0))
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "python")}
+    proc = subprocess.Popen([sys.executable, "-m", "lapsim", "estimate", "--log", "log.csv", "--vehicle", "sfj.toml",
+                             "--out", "fit.toml", "--samples", "2000", "--doe-runs", "0", "--no-fmu"],
+                            stdout=subprocess.DEVNULL, stderr=follower, stdin=subprocess.DEVNULL, env=env, cwd=work)
+    os.close(follower)
+    chunks = []
+    while True:
+        try:
+            data = os.read(leader, 4096)
+        except OSError:            # EIO: the child closed the terminal
+            break
+        if not data:
+            break
+        chunks.append(data)
+    assert proc.wait(timeout=300) == 0
+    frames = b"".join(chunks).decode("utf-8", "replace").split("\r")
+    bars = [f for f in frames if "Monte Carlo:" in f and "lap" in f and "/2000" in f]
+    assert any(" 0/2000 [00:01" in f or " 0/2000 [00:02" in f for f in bars), bars[:5]   # drawn while running
+    assert "2000/2000" in bars[-1]
