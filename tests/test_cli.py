@@ -17,10 +17,10 @@ import pytest
 
 from lapsim import __version__
 from lapsim._io import check_outputs, write_all
-from lapsim.cli import _HELP, build_parser, main
+from lapsim.cli import main
+from lapsim.cli._main import _HELP, build_parser
 from lapsim.errors import EstimationError, OutputError, VehicleError
-from lapsim.track import EXAMPLE_TRACK
-from lapsim.vehicle import EXAMPLE_VEHICLE
+from lapsim.model import EXAMPLE_TRACK, EXAMPLE_VEHICLE
 
 DATA = EXAMPLE_VEHICLE.parent
 SUPERFJ = DATA / "superfj.toml"
@@ -235,7 +235,7 @@ def test_wot_has_no_output_file_and_refuses_a_bad_vehicle_path(capsys, work):
 
 def test_estimate_run_folder_errors_are_one_line(tmp_path):
     """montecarlo.run_monte_carlo itself (not only the CLI's check) names the folder."""
-    from lapsim.montecarlo import run_monte_carlo
+    from lapsim.calibrate import run_monte_carlo
 
     class Flat:
         fingerprint = "flat"
@@ -251,7 +251,7 @@ def test_estimate_run_folder_errors_are_one_line(tmp_path):
 
 
 def test_dask_without_distributed_is_one_line(monkeypatch):
-    from lapsim import montecarlo
+    from lapsim.calibrate import _montecarlo as montecarlo
 
     monkeypatch.setitem(sys.modules, "distributed", None)     # import distributed -> ImportError
     with pytest.raises(EstimationError, match=r"--dask needs dask.distributed: pip install"):
@@ -321,9 +321,9 @@ def test_the_fuji_log_against_the_wrong_circuit_warns_on_stderr_and_in_the_repor
 
 @needs_fuji
 def test_curvature_check_accepts_the_logs_own_circuit_and_refuses_a_mirror_image():
-    from lapsim.compare import circuit_mismatch
-    from lapsim.logdata import read_log, select_lap, track_from_log
-    from lapsim.track import Track, load_track
+    from lapsim.analysis import circuit_mismatch
+    from lapsim.logs import read_log, select_lap, track_from_log
+    from lapsim.model import Track, load_track
 
     lap = select_lap(read_log(FUJI), "fastest")
     own = track_from_log(lap)
@@ -369,8 +369,8 @@ def test_compare_says_where_it_bridged_a_speed_gap(capsys, work):
 
 @needs_fuji
 def test_speed_gap_weighs_nothing_in_the_calibration_cost(work):
-    from lapsim.compare import channel_gaps, measured_on_grid
-    from lapsim.logdata import read_log, select_lap, track_from_log
+    from lapsim.analysis import channel_gaps, measured_on_grid
+    from lapsim.logs import read_log, select_lap, track_from_log
 
     _log_with_speed_gap(work / "log.csv", work / "gap.csv", 800.0, 810.0)
     clean = select_lap(read_log(work / "log.csv"), 7)
@@ -413,7 +413,7 @@ def test_vehicle_plausibility_warnings_name_the_key(capsys, work):
 
 
 def test_2000_nm_from_1_5_litres_is_implausible(car):
-    from lapsim.vehicle import plausibility_warnings, vehicle_from_dict, vehicle_to_dict
+    from lapsim.model import plausibility_warnings, vehicle_from_dict, vehicle_to_dict
 
     data = vehicle_to_dict(car)
     data["powertrain"]["displacement_l"] = 1.5
@@ -440,7 +440,7 @@ def test_impossible_cars_are_errors(car, changes, message):
 
 def test_top_speed_estimate_matches_the_closed_form(car):
     """One gear, constant torque, a high rev limit: drive = rolling + drag at v = sqrt((F - m g u0) / k)."""
-    from lapsim.vehicle import top_speed_estimate
+    from lapsim.model import top_speed_estimate
 
     one_gear = car.with_params(gear_ratios=(1.0,), engine_torque_table=(200.0, 200.0),
                                engine_speed_table=(100.0, 3000.0), rev_limit=3000.0, shift_speed=2900.0,
@@ -488,7 +488,7 @@ def test_progress_bar_shows_while_the_workers_run(monkeypatch):
     import io
     import time
 
-    from lapsim import montecarlo
+    from lapsim.calibrate import _montecarlo as montecarlo
 
     class Slow:
         fingerprint = "slow"
@@ -509,7 +509,7 @@ def test_progress_bar_shows_while_the_workers_run(monkeypatch):
 def test_python_warnings_are_numbered_one_line_warnings(capsys, work, monkeypatch):
     import warnings
 
-    import lapsim.cli as cli
+    import lapsim.cli._main as cli
 
     def noisy(args):
         cli._console(args).warn("first")

@@ -28,8 +28,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from lapsim.cli import main
-from lapsim.track import EXAMPLE_TRACK
-from lapsim.vehicle import EXAMPLE_VEHICLE
+from lapsim.model import EXAMPLE_TRACK, EXAMPLE_VEHICLE
 
 FUJI = Path(__file__).resolve().parents[2] / "shared" / "data" / "aim_sfj_fuji" / "fuji_sfj_lap_1m57_476.csv"
 RUN_LIMIT_S = 6
