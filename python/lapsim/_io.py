@@ -174,7 +174,7 @@ def _writable(path: Path) -> str | None:
 
 def check_outputs(outputs: dict, inputs: dict | None = None) -> None:
     """Refuse bad outputs before any work: ``outputs`` and ``inputs`` map option names
-    (``"--report"``) to paths (None: not given).
+    (``"--report"``) to paths (None: not given; an input option may give a list of paths).
 
     An output may not be one of the inputs (also through a symlink, a hard link or another
     spelling of the path), two outputs may not be one file, and every output must be writable
@@ -185,7 +185,9 @@ def check_outputs(outputs: dict, inputs: dict | None = None) -> None:
         if p is not None and not str(p).strip():
             raise OutputError(f"{name}: the file name is empty")
     given_out = [(name, Path(p)) for name, p in outputs.items() if p is not None]
-    given_in = [(name, Path(p)) for name, p in (inputs or {}).items() if p is not None and str(p).strip()]
+    given_in = [(name, Path(p)) for name, paths in (inputs or {}).items()
+                for p in (paths if isinstance(paths, (list, tuple)) else [paths])   # --log may repeat
+                if p is not None and str(p).strip()]
     resolved = {}
     for name, path in given_out + given_in:
         try:
