@@ -73,13 +73,14 @@ COMMANDS = {
     "diagnose": {"--log": LOGS, "--vehicle": VEHICLES, "--json": OUTPUTS, "--report": OUTPUTS, "--out": OUTPUTS,
                  "--fmu-out": OUTPUTS, "--track": TRACKS, "--no-fmu-check": FLAG, "--quiet": FLAG,
                  "--gps-smoothing": NUMBERS},
+    # never the real models: a build writes fmu/ of the repository by default (--all always does)
     "build-fmu": {"--model": ["No.Such.Model", "", "LapSim.Nothing"], "--out": OUTPUTS,
-                  "--backend": ["auto", "casadi", "gcc"], "--all": FLAG},
+                  "--backend": ["auto", "casadi", "gcc"]},
 }
 REQUIRED = {"lap": ["--track", "--vehicle"], "compare": ["--log", "--vehicle", "--report"],
             "synth": ["--track", "--vehicle", "--out"], "estimate": ["--log", "--vehicle", "--out"],
             "identify": ["--log", "--mass-kg", "--out"], "diagnose": ["--log", "--vehicle", "--json"],
-            "wot": [], "build-fmu": []}
+            "wot": [], "build-fmu": ["--model"]}
 OUTPUT_OPTIONS = {"--out", "--plot", "--report", "--json", "--speed-plot", "--run-dir", "--fmu-out", "--figure"}
 
 
@@ -146,8 +147,6 @@ def command_lines(draw):
     for option in chosen:
         pool = options[option]
         argv += [option] if pool is FLAG else [option, draw(st.sampled_from(pool))]
-    if command == "build-fmu" and "--model" not in chosen and draw(st.booleans()):
-        argv += ["--model", "No.Such.Model"]          # do not compile the real library at every example
     mutation = (draw(st.floats(0.0, 1.0)), draw(st.binary(min_size=1, max_size=40)))
     return argv, mutation
 
@@ -177,7 +176,17 @@ def _inside(path: Path, allowed: set[Path]) -> bool:
     return any(resolved == a or a in resolved.parents for a in allowed)
 
 
+REPOSITORY = Path(__file__).resolve().parents[1]
+
+
+def _repository_state() -> dict:
+    """The committed FMUs and the bundled data: the defaults a command could write by mistake."""
+    return {p: p.stat().st_mtime_ns for folder in ("fmu", "python/lapsim/data")
+            for p in (REPOSITORY / folder).iterdir()}
+
+
 def _check_one(argv, mutation, capsys):
+    repository = _repository_state()
     with tempfile.TemporaryDirectory(prefix="lapsim-fuzz-") as tmp:
         folder = Path(tmp).resolve()
         _setup(folder, mutation)
@@ -210,6 +219,7 @@ def _check_one(argv, mutation, capsys):
                 assert not path.name.endswith((".tmp", ".probe", ".old")), (argv, path, "left behind")
                 if code != 0:
                     assert path.suffix == ".npz" or path.name in run_cache, (argv, path, "written by a failed run")
+    assert _repository_state() == repository, (argv, "changed a file of the repository")
 
 
 @settings(max_examples=FUZZ_EXAMPLES, deadline=None, derandomize=True,
