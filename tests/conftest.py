@@ -1,5 +1,7 @@
 """Fixtures shared by the test modules: the bundled circuit and car, loaded once a session."""
 
+import contextlib
+
 import pytest
 
 from lapsim.model import EXAMPLE_TRACK, load_track
@@ -16,3 +18,10 @@ def track():
 def car():
     """The bundled FWD touring car (python/lapsim/data/touring_car.toml)."""
     return load_vehicle(EXAMPLE_VEHICLE)
+
+
+@pytest.fixture
+def numbers_shown(request, capsys):
+    """Context for a test's printout of what it measured: on the terminal under -v; otherwise
+    captured like any output (shown only when the test fails), so that -q stays quiet."""
+    return capsys.disabled() if request.config.get_verbosity() > 0 else contextlib.nullcontext()

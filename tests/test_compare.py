@@ -368,7 +368,7 @@ def test_cli_fmu_method_without_drive_lap_is_a_clear_error(tmp_path, track, base
 
 
 @pytest.mark.skipif(not FUJI.exists(), reason=f"real Fuji log not found at {FUJI_DIR}")
-def test_cli_real_fuji_lap_end_to_end(tmp_path, capsys):
+def test_cli_real_fuji_lap_end_to_end(tmp_path, capsys, numbers_shown):
     report, metrics, plot = tmp_path / "fuji.html", tmp_path / "fuji.json", tmp_path / "speed.png"
     code, out, err = run_cli(["compare", "--log", FUJI, "--vehicle", SUPERFJ, "--track-from-log",
                               "--report", report, "--json", metrics, "--speed-plot", plot], capsys)
@@ -389,7 +389,7 @@ def test_cli_real_fuji_lap_end_to_end(tmp_path, capsys):
     assert "m3rlin45/libxrk" in text and "MIT" in text
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert out.splitlines()[0] == f"lap_time_measured_s: {m['lap_time_measured_s']:.3f}"
-    with capsys.disabled():
+    with numbers_shown:
         print("\nFuji Super FJ, uncalibrated superfj.toml, QSS on the track from the log:")
         for key in ("lap_time_measured_s", "lap_time_simulated_s", "lap_time_error_pct", "speed_rmse_kmh",
                     "speed_rmse_unweighted_kmh", "top_speed_measured_kmh", "top_speed_simulated_kmh",

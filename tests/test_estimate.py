@@ -214,12 +214,12 @@ def test_correlation_length_of_white_and_smooth_residuals():
 
 
 # ============================================================================ synthetic recovery
-def test_synthetic_lap_recovers_the_known_parameters(track, synthetic, capsys):
+def test_synthetic_lap_recovers_the_known_parameters(track, synthetic, capsys, numbers_shown):
     truth = synthetic["truth"]
     cal = calibrate(track, synthetic["start"], synthetic["lap"], samples=3000, seed=11)
     doc = result_json(cal)
     est = doc["estimates"]
-    with capsys.disabled():
+    with numbers_shown:
         print("\nsynthetic recovery (FMU driver lap, 20 Hz, sensor noise; 3000 OLHS samples):")
         for k in NAMES:
             e = est[k]
@@ -408,7 +408,7 @@ def test_cli_bad_input_is_one_line_and_writes_nothing(tmp_path, synthetic, capsy
 
 
 @pytest.mark.skipif(not FUJI.exists(), reason=f"real Fuji log not found at {FUJI_DIR}")
-def test_cli_real_fuji_super_fj_lap(tmp_path, capsys):
+def test_cli_real_fuji_super_fj_lap(tmp_path, capsys, numbers_shown):
     out, js, report = tmp_path / "sfj.toml", tmp_path / "sfj.json", tmp_path / "sfj.html"
     code, stdout, err = run_cli(["estimate", "--log", FUJI, "--vehicle", SUPERFJ, "--track-from-log",
                                  "--samples", 3000, "--seed", 1, "--range", "drag_coefficient=0.3:1.1",
@@ -417,7 +417,7 @@ def test_cli_real_fuji_super_fj_lap(tmp_path, capsys):
     assert code == 0, err
     doc = json.loads(js.read_text())
     est, train = doc["estimates"], doc["checks"]["train"]
-    with capsys.disabled():
+    with numbers_shown:
         print("\nFuji Super FJ lap 1:57.476, calibrated on itself (QSS, track from the log, 3000 samples):")
         for k, e in est.items():
             print(f"  {k}: {e['value']:.4f} +- {e['uncertainty']:.4f} (sectors +- {e['uncertainty_sectors']:.4f}),"
