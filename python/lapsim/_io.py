@@ -201,7 +201,7 @@ def check_outputs(outputs: dict, inputs: dict | None = None) -> None:
     for i, (name, path) in enumerate(given_out):
         for other, other_path in given_out[:i]:
             if _same_file(resolved[name], resolved[other]):
-                raise OutputError(f"{other} and {name} name the same file {path}: give two different files")
+                raise OutputError(f"{other} and {name} name the same file {path}: they must be different files")
     for name, path in given_out:
         why = _writable(path)
         if why:

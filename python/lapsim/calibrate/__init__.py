@@ -9,6 +9,7 @@ from ._montecarlo import (
     density_estimate,
     lower_boundary,
     olhs_design,
+    check_resumable,
     unit_olhs,
     run_monte_carlo,
 )
@@ -58,6 +59,7 @@ __all__ = [
     "report_html",
     "resolve_ranges",
     "result_json",
+    "check_resumable",
     "run_monte_carlo",
     "unit_olhs",
     "track_with_log_elevation",

@@ -248,6 +248,13 @@ def _clear_run(run_dir: Path) -> None:
             p.unlink()
 
 
+def check_resumable(run_dir: str | os.PathLike) -> None:
+    """EstimationError unless ``run_dir`` holds a run to resume (its manifest); the CLI asks
+    before the work starts, :func:`run_monte_carlo` again when it opens the folder."""
+    if not (Path(run_dir) / MANIFEST).is_file():
+        raise EstimationError(f"--resume: no run to resume in {run_dir} (no {MANIFEST}); run without --resume")
+
+
 def _prepare_run_dir(run_dir: Path, manifest: dict, design_fn: Callable[[], np.ndarray], resume: bool
                      ) -> tuple[np.ndarray, list[str]]:
     """The design (stored or drawn) after checking/creating the run folder."""
@@ -255,9 +262,8 @@ def _prepare_run_dir(run_dir: Path, manifest: dict, design_fn: Callable[[], np.n
     if run_dir.exists() and not run_dir.is_dir():
         raise EstimationError(f"run folder {run_dir} exists and is not a folder")
     if resume:
+        check_resumable(run_dir)
         path = run_dir / MANIFEST
-        if not path.is_file():
-            raise EstimationError(f"--resume: no run to resume in {run_dir} (no {MANIFEST}); run without --resume")
         try:
             old = json.loads(path.read_text())
         except (OSError, ValueError) as exc:
