@@ -140,7 +140,8 @@ def _time_limit(seconds: int):
 def command_lines(draw):
     command = draw(st.sampled_from(sorted(COMMANDS)))
     options = COMMANDS[command]
-    required = [o for o in REQUIRED[command] if draw(st.integers(0, 19))]   # 1 in 20 left out: usage error
+    # 1 in 20 required options left out (a usage error); never build-fmu's --model: a real build
+    required = [o for o in REQUIRED[command] if command == "build-fmu" or draw(st.integers(0, 19))]
     optional = draw(st.lists(st.sampled_from(sorted(set(options) - set(required))), unique=True, max_size=5))
     chosen = required + optional
     argv = [command]
