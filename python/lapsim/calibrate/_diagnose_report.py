@@ -3,7 +3,6 @@ envelope by speed band, the HTML page."""
 
 from __future__ import annotations
 
-import numpy as np
 
 from lapsim.calibrate._diagnose import Diagnosis, Measured, _speeds, significant
 from lapsim.errors import LapsimError

@@ -101,13 +101,12 @@ from lapsim.identify._fits import (
     fit_longitudinal,
     prepare_samples,
 )
-from lapsim.model import EXAMPLE_VEHICLE, MAX_GEARS, MAX_TABLE_POINTS, Vehicle, load_vehicle
+from lapsim.model import EXAMPLE_VEHICLE, MASS_RANGE_KG, MAX_GEARS, MAX_TABLE_POINTS, Vehicle, load_vehicle
 from lapsim.units import G0
 
 __all__ = ["Estimate", "Identification", "identify_vehicle", "identify_log", "MIN_MASS_KG", "MAX_MASS_KG"]
 
-MIN_MASS_KG = 20.0
-MAX_MASS_KG = 100_000.0
+MIN_MASS_KG, MAX_MASS_KG = MASS_RANGE_KG   # one rule: the vehicle file's physical range
 RESOLVED_REL_SE = 0.3          # a c2 estimate with a larger relative standard error is not used
 TABLE_MIN_GAP_RPM = 150.0      # base torque points kept outside the logged range must be this far away
 
@@ -612,15 +611,16 @@ def identify_vehicle(data, mass, *, drive: str | None = None, base: Vehicle | No
                           source=source, data_label=data_label)
 
 
-def identify_log(path: str | os.PathLike, mass, *, drive: str | None = None,
+def identify_log(path, mass, *, drive: str | None = None,
                  base: str | os.PathLike | Vehicle | None = None, lap: Any = "all",
                  final_drive: float | None = None) -> Identification:
-    """Read a log and identify the vehicle from the whole session (``lap="all"``), the fastest lap or lap N."""
-    from lapsim.logs import read_log, select_lap
+    """Read a log (a path, or a Log already read) and identify the vehicle from the whole session
+    (``lap="all"``), the fastest lap or lap N."""
+    from lapsim.logs import Log, read_log, select_lap
 
     mass = _check_mass(mass)
     base_vehicle = load_vehicle(base) if isinstance(base, (str, os.PathLike)) else base
-    log = read_log(path)
+    log = path if isinstance(path, Log) else read_log(path)
     log.require("time", "speed")
     if isinstance(lap, str) and lap.strip().lower() == "all":
         data, label = log, "all"

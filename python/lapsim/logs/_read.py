@@ -891,7 +891,7 @@ def write_motec_csv(path: str | os.PathLike, df: pd.DataFrame, metadata: Mapping
     markers = [float(m) for m in metadata.get("beacon_markers_s") or []]
     md = lambda k: _q(metadata.get(k, ""))  # noqa: E731
     lines = [
-        f'"Format","MoTeC CSV File",,,"Workbook",""',
+        '"Format","MoTeC CSV File",,,"Workbook",""',
         f'"Venue",{md("venue")},,,"Worksheet",""',
         f'"Vehicle",{md("vehicle")},,,"Vehicle Desc",""',
         f'"Driver",{md("driver")},,,"Engine ID",""',
@@ -901,7 +901,7 @@ def write_motec_csv(path: str | os.PathLike, df: pd.DataFrame, metadata: Mapping
         f'"Log Time",{md("log_time")},,,"Start Time","{t0:.3f}","s"',
         f'"Sample Rate","{rate:.3f}","Hz",,"End Time","{t1:.3f}","s"',
         f'"Duration","{duration:.3f}","s",,"Start Distance","0","m"',
-        f'"Range","entire outing",,,"End Distance","0","m"',
+        '"Range","entire outing",,,"End Distance","0","m"',
         '"Beacon Markers",' + _q(" ".join(f"{m:.3f}" for m in markers)),
         "",
         "",
