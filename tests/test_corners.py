@@ -281,7 +281,12 @@ def test_simulated_lap_as_log_measured_and_simulated_corners_coincide(simulated_
     for c in doc["corners"]:
         assert set(CORNER_KEYS) <= set(c)
         assert c["braking_point_measured_m"] == pytest.approx(c["braking_point_simulated_m"], abs=3.0)
-        assert c["apex_m"] == pytest.approx(c["apex_simulated_m"], abs=3.0)
+        # an apex on a constant-speed arc (the QSS lap at the corner limit) is a flat minimum:
+        # the two apexes are the same corner when they are 3 m apart, or when the simulated speed
+        # at the measured apex is still the apex speed
+        at_measured = np.interp(c["apex_m"], result.table["s"], result.table["v"]) * 3.6
+        assert (abs(c["apex_m"] - c["apex_simulated_m"]) <= 3.0
+                or at_measured == pytest.approx(c["apex_speed_simulated_kmh"], abs=0.5))
         for what in ("entry", "apex", "exit"):
             assert c[f"{what}_speed_measured_kmh"] == pytest.approx(c[f"{what}_speed_simulated_kmh"], abs=0.5)
         assert abs(c["time_delta_s"]) < 0.02

@@ -63,10 +63,11 @@ def test_gear_selection_shifts_up_at_the_shift_speed_and_down_when_slow(car):
     assert select_gear(car, 5.0, 5, may_downshift=False) == 5  # at full throttle the driver holds the gear
 
 
-def test_a_car_that_cannot_finish_is_reported(track, car):
-    hopeless = car.with_params(engine_torque_table=tuple(0.0 for _ in car.engine_torque_table))
-    with pytest.raises(LapsimError, match=r"did not finish the lap: stuck at s = \d+ m.*the car has stopped"):
-        drive_lap(track, hopeless, v0=5.0)
+def test_a_car_that_cannot_move_is_refused_before_it_is_driven(track, car):
+    # (the driver's own "the car has stopped" check is what stood here; the vehicle check now
+    # refuses such a car first, with the reason, so the driver never sees it)
+    with pytest.raises(LapsimError, match=r"engine_torque_table is zero everywhere: the engine cannot move the car"):
+        drive_lap(track, car.with_params(engine_torque_table=tuple(0.0 for _ in car.engine_torque_table)), v0=5.0)
 
 
 def test_a_lap_far_behind_the_quasi_steady_lap_is_stopped_not_returned(track, car):

@@ -178,7 +178,7 @@ def test_cli_prints_circuit_warnings_on_stderr(tmp_path, circuit, capsys):
     code, out, err = run_cli(["compare", "--log", path, "--vehicle", SUPERFJ, "--track-from-log",
                               "--report", tmp_path / "r.html"], capsys)
     assert code == 0
-    assert "lapsim compare: warning: lap 2: 3 GPS fixes up to 500 m off the line" in err
+    assert re.search(r"lapsim compare: warning \d+: lap 2: 3 GPS fixes up to 500 m off the line", err)
 
 
 @pytest.mark.skipif(not (FUJI.exists() and GPS_NOISE_TOOL.exists()), reason="shared Fuji log or gps_noise.py absent")
@@ -215,7 +215,7 @@ def test_cli_warns_when_the_given_circuit_is_longer_than_the_logged_lap(tmp_path
     code, out, err = run_cli(["compare", "--log", path, "--vehicle", SUPERFJ, "--track", track_file,
                               "--report", tmp_path / "r.html"], capsys)
     assert code == 0
-    assert re.search(r"warning: lap 2: the logged lap is 2703 m, the circuit given 275\d m \(-2\.0 %; "
+    assert re.search(r"warning \d+: lap 2: the logged lap is 2703 m, the circuit given 275\d m \(-2\.0 %; "
                      r"the GPS line of the log is 2703 m\)", err), err
 
 

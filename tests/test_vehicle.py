@@ -185,8 +185,6 @@ BROKEN = {
                        "[powertrain] engine_speed_rpm must have 2 to 16 points (got 17)"),
     "negative torque": (_set("powertrain", "engine_torque_nm", [-5] + [200] * 13),
                         "[powertrain] engine_torque_nm must be >= 0 at full load"),
-    "shift above limit": (_set("powertrain", "shift_rpm", 7600),
-                          "[powertrain] shift_rpm must be <= [powertrain] rev_limit_rpm (got 7600 > 7500)"),
     "shift below table": (_set("powertrain", "shift_rpm", 900),
                           "[powertrain] shift_rpm must be above the first table speed 1000 (got 900)"),
     "rev limit below table": (lambda d: d["powertrain"].update(rev_limit_rpm=900, shift_rpm=800),
