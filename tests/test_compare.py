@@ -368,6 +368,7 @@ def test_cli_fmu_method_without_drive_lap_is_a_clear_error(tmp_path, track, base
 
 
 @pytest.mark.skipif(not FUJI.exists(), reason=f"real Fuji log not found at {FUJI_DIR}")
+@pytest.mark.slow
 def test_cli_real_fuji_lap_end_to_end(tmp_path, capsys, numbers_shown):
     report, metrics, plot = tmp_path / "fuji.html", tmp_path / "fuji.json", tmp_path / "speed.png"
     code, out, err = run_cli(["compare", "--log", FUJI, "--vehicle", SUPERFJ, "--track-from-log",

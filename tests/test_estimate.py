@@ -214,6 +214,7 @@ def test_correlation_length_of_white_and_smooth_residuals():
 
 
 # ============================================================================ synthetic recovery
+@pytest.mark.slow
 def test_synthetic_lap_recovers_the_known_parameters(track, synthetic, capsys, numbers_shown):
     truth = synthetic["truth"]
     cal = calibrate(track, synthetic["start"], synthetic["lap"], samples=3000, seed=11)
@@ -265,6 +266,7 @@ class _Killed(Exception):
     pass
 
 
+@pytest.mark.slow
 def test_killed_run_resumes_to_the_identical_answer(tmp_path, objective):
     ranges = {k: LITERATURE_RANGES[k] for k in NAMES}
     full = run_monte_carlo(objective, ranges, 600, seed=2, chunk_size=150, run_dir=tmp_path / "full")
@@ -303,6 +305,7 @@ def test_killed_run_resumes_to_the_identical_answer(tmp_path, objective):
     assert not np.array_equal(other.samples, full.samples)
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_gives_the_same_costs(objective):
     pytest.importorskip("distributed")
     ranges = {k: LITERATURE_RANGES[k] for k in NAMES}
@@ -336,6 +339,7 @@ def test_progress_bar_only_on_a_terminal_and_without_a_monitor_thread(capsys):
 
 
 # ============================================================================ command line
+@pytest.mark.slow
 def test_cli_calibrates_predicts_the_held_out_session_and_resumes(tmp_path, synthetic, capsys):
     out, js, report = tmp_path / "cal.toml", tmp_path / "est.json", tmp_path / "est.html"
     base = ["estimate", "--log", synthetic["log"], "--vehicle", synthetic["start_path"], "--track", EXAMPLE_TRACK,
@@ -381,6 +385,7 @@ def test_cli_calibrates_predicts_the_held_out_session_and_resumes(tmp_path, synt
     assert first["checks"]["train"]["qss_after"] == second["checks"]["train"]["qss_after"]
 
 
+@pytest.mark.slow
 def test_cli_bad_input_is_one_line_and_writes_nothing(tmp_path, synthetic, capsys):
     out, js = tmp_path / "c.toml", tmp_path / "c.json"
     base = ["estimate", "--log", synthetic["log"], "--vehicle", synthetic["start_path"], "--track", EXAMPLE_TRACK,
@@ -408,6 +413,7 @@ def test_cli_bad_input_is_one_line_and_writes_nothing(tmp_path, synthetic, capsy
 
 
 @pytest.mark.skipif(not FUJI.exists(), reason=f"real Fuji log not found at {FUJI_DIR}")
+@pytest.mark.slow
 def test_cli_real_fuji_super_fj_lap(tmp_path, capsys, numbers_shown):
     out, js, report = tmp_path / "sfj.toml", tmp_path / "sfj.json", tmp_path / "sfj.html"
     code, stdout, err = run_cli(["estimate", "--log", FUJI, "--vehicle", SUPERFJ, "--track-from-log",
@@ -447,6 +453,7 @@ def test_cli_real_fuji_super_fj_lap(tmp_path, capsys, numbers_shown):
     assert report.read_text().count("data:image/png;base64,") >= 3
 
 
+@pytest.mark.slow
 def test_bench_script_runs(tmp_path):
     env = {**os.environ, "LAPSIM_CACHE_DIR": str(tmp_path)}
     res = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_estimate"), "--samples", "200",

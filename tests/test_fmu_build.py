@@ -172,6 +172,7 @@ end Loop;
         build_fmu(model, output=tmp_path / "loop.fmu", library=library)
 
 
+@pytest.mark.slow
 def test_examples_flatten_and_build(tmp_path):
     for name in ["WideOpenThrottle", "CoastDown"]:
         fmu = build_fmu(f"LapSim.Examples.{name}", output=tmp_path / f"{name}.fmu")

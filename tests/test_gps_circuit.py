@@ -172,6 +172,7 @@ def test_cli_gps_all_zeros_is_one_line_error(tmp_path, circuit, capsys):
     assert not (tmp_path / "r.html").exists()
 
 
+@pytest.mark.slow
 def test_cli_prints_circuit_warnings_on_stderr(tmp_path, circuit, capsys):
     path = tmp_path / "jump.csv"
     gps_circuit.write_log(path, circuit, white_m=0.3, jump_m=500.0, seed=6)
@@ -182,6 +183,7 @@ def test_cli_prints_circuit_warnings_on_stderr(tmp_path, circuit, capsys):
 
 
 @pytest.mark.skipif(not (FUJI.exists() and GPS_NOISE_TOOL.exists()), reason="shared Fuji log or gps_noise.py absent")
+@pytest.mark.slow
 def test_fuji_with_added_gps_noise_compares_like_the_clean_log(tmp_path):
     noisy = tmp_path / "fuji_noisy.csv"
     subprocess.run([sys.executable, str(GPS_NOISE_TOOL), str(FUJI), str(noisy), "0.5", "1"], check=True)

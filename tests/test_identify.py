@@ -135,6 +135,7 @@ def _check_recovery(rec):
 
 
 # ----------------------------------------------------------------------------- synthetic recovery
+@pytest.mark.slow
 def test_touring_car_fwd_recovered_from_its_synthetic_log(logs):
     path, _, truth = logs["touring"]
     result = identify_log(path, truth.mass, base=touring_base(truth))
@@ -196,6 +197,7 @@ def test_no_throttle_channel_still_gives_gears_and_a_torque_envelope(logs, tmp_p
     assert np.all(np.abs(t / truth.engine_torque(w) - 1) < 0.15)  # an envelope, looser than the throttle fit
 
 
+@pytest.mark.slow
 def test_downforce_shows_as_an_envelope_growing_with_v2():
     truth = formula_truth().with_params(**{"downforce.cl_a_m2": 1.5})
     session = synthesize(load_track(EXAMPLE_TRACK), truth, laps=3, seed=5)
@@ -310,6 +312,7 @@ def test_torque_table_fits_the_file_limit():
 
 
 # ----------------------------------------------------------------------------- CLI
+@pytest.mark.slow
 def test_cli_writes_vehicle_report_and_json(logs, tmp_path, capsys):
     path, _, truth = logs["formula"]
     out, report, js = tmp_path / "car.toml", tmp_path / "id.html", tmp_path / "id.json"

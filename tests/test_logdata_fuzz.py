@@ -141,6 +141,7 @@ def test_truncated_anywhere(fmt, data):
 
 @FUZZ
 @given(fmt=fmts, data=st.data())
+@pytest.mark.slow
 def test_random_bytes_inserted_in_a_line(fmt, data):
     blob = FILES[fmt]
     lines, names, first = _layout(blob, SPECS[fmt])
@@ -183,6 +184,7 @@ def test_deleted_column(fmt, data):
 
 @FUZZ
 @given(fmt=fmts, data=st.data())
+@pytest.mark.slow
 def test_unit_replaced_by_random_string(fmt, data):
     blob = FILES[fmt]
     spec = SPECS[fmt]
@@ -221,6 +223,7 @@ def fuji_head():
 
 @FUZZ
 @given(data=st.data())
+@pytest.mark.slow
 def test_real_aim_head_truncated_or_corrupted(fuji_head, data):
     head, ref = fuji_head
     lines = head.splitlines(keepends=True)

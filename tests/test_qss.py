@@ -429,6 +429,7 @@ def test_batch_equals_loop_with_every_effect_on():
         assert (without < full) == faster_without, key
 
 
+@pytest.mark.slow
 def test_a_few_rev_limits_in_one_batch(example):
     track, car = example
     revs = np.repeat(np.array([6600, 6900, 7200, 7500]) * RPM, 8)     # one force table each
@@ -439,6 +440,7 @@ def test_a_few_rev_limits_in_one_batch(example):
     assert len(set(np.round(batch.lap_time, 9))) == 4
 
 
+@pytest.mark.slow
 def test_many_rev_limits_in_one_batch(example):
     track, car = example
     n = 30                               # more distinct rev limits than force tables: per-gear path

@@ -38,6 +38,7 @@ def test_bundled_circuit_converges_from_half_a_metre_to_two_metres():
 
 
 @pytest.mark.skipif(not FUJI.exists(), reason=f"real Fuji log not found at {FUJI.parent}")
+@pytest.mark.slow
 def test_fuji_circuit_converges_from_half_a_metre_to_two_metres():
     assert change(fuji, 2.0) <= 0.001
 

@@ -160,6 +160,7 @@ def test_gg_figure_needs_the_acceleration_channels(setup, car):
 
 
 # ============================================================================ compare report
+@pytest.mark.slow
 def test_write_compare_report(tmp_path, setup, track, car):
     cmp, lap = setup
     path = write_compare_report(tmp_path / "r.html", cmp, lap, track, car, credit="Data: CC0 test credit",

@@ -31,6 +31,7 @@ def test_synthetic_log_round_trips_with_its_laps(tmp_path, session, track):
         assert channel in log.channels
 
 
+@pytest.mark.slow
 def test_same_seed_same_log_other_seed_other_noise(track, car, session):
     again = synthesize(track, car, laps=2, seed=7)
     other = synthesize(track, car, laps=2, seed=8)
@@ -38,6 +39,7 @@ def test_same_seed_same_log_other_seed_other_noise(track, car, session):
     assert not other.channels["speed"].equals(session.channels["speed"])
 
 
+@pytest.mark.slow
 def test_noiseless_log_is_the_driver_lap(track, car):
     clean = synthesize(track, car, laps=1, seed=0, sensors=NOISELESS)
     from lapsim.solvers.fmu import drive_lap
@@ -50,6 +52,7 @@ def test_noiseless_log_is_the_driver_lap(track, car):
     assert np.max(np.abs(clean.channels["speed"].to_numpy()[inside] - expected)) < 1e-9
 
 
+@pytest.mark.slow
 def test_hidden_effect_changes_the_data(track, car):
     winged = car.with_params(effects={"downforce": {"cl_a_m2": 2.0}})
     plain = synthesize(track, car, laps=1, seed=3, sensors=NOISELESS)
@@ -63,6 +66,7 @@ def test_impossible_sensor_models_are_refused(bad):
         SensorModel(**bad)
 
 
+@pytest.mark.slow
 def test_cli_synth_and_bad_input(tmp_path, capsys):
     out = tmp_path / "s.csv"
     assert main(["synth", "--track", str(EXAMPLE_TRACK), "--vehicle", str(EXAMPLE_VEHICLE), "--laps", "1",
