@@ -2,6 +2,7 @@
 the scipy reference of test_fmu_physics, and the binaries checked the way a foreign host
 would meet them (bad value references, ISO C, libm, exported symbols, FMU state)."""
 
+import contextlib
 import subprocess
 import tempfile
 import zipfile
@@ -66,19 +67,26 @@ def test_co_simulation_in_fmpy_follows_the_exact_schedule(version):
     assert np.max(np.abs(result["v"] - v_ref)) <= 5e-3
 
 
-@pytest.mark.parametrize("version", VERSIONS)
-def test_fmu_state_restores_and_serializes_in_co_simulation(version):
+@contextlib.contextmanager
+def _co_simulation_in_initialization(version: str):
+    """The PointMassCar FMU of ``version`` as a Co-Simulation instance in initialization mode:
+    yields (instance, value references by name, set_real, get_real)."""
     md = fmpy.read_model_description(_fmu(version))
     refs = {v.name: v.valueReference for v in md.modelVariables}
     with tempfile.TemporaryDirectory() as unzipped:
         fmpy.extract(_fmu(version), unzipdir=unzipped)
         slave = fmpy.instantiate_fmu(unzipped, md, fmi_type="CoSimulation")
         fmi3 = version == "3.0"
-        set_real = slave.setFloat64 if fmi3 else slave.setReal
-        get_real = slave.getFloat64 if fmi3 else slave.getReal
         if not fmi3:
             slave.setupExperiment(startTime=0.0)
         slave.enterInitializationMode(**({"startTime": 0.0} if fmi3 else {}))
+        yield (slave, refs, slave.setFloat64 if fmi3 else slave.setReal,
+               slave.getFloat64 if fmi3 else slave.getReal)
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_fmu_state_restores_and_serializes_in_co_simulation(version):
+    with _co_simulation_in_initialization(version) as (slave, refs, set_real, get_real):
         set_real([refs["throttle"], refs["gear"]], [1.0, 1.0])
         slave.exitInitializationMode()
 
@@ -182,17 +190,7 @@ def test_modelica_asserts_refuse_an_impossible_parameter(version, fmi_type, capf
 
 @pytest.mark.parametrize("version", VERSIONS)
 def test_a_refused_parameter_change_between_steps_keeps_the_old_value(version):
-    md = fmpy.read_model_description(_fmu(version))
-    refs = {v.name: v.valueReference for v in md.modelVariables}
-    with tempfile.TemporaryDirectory() as unzipped:
-        fmpy.extract(_fmu(version), unzipdir=unzipped)
-        slave = fmpy.instantiate_fmu(unzipped, md, fmi_type="CoSimulation")
-        fmi3 = version == "3.0"
-        set_real = slave.setFloat64 if fmi3 else slave.setReal
-        get_real = slave.getFloat64 if fmi3 else slave.getReal
-        if not fmi3:
-            slave.setupExperiment(startTime=0.0)
-        slave.enterInitializationMode(**({"startTime": 0.0} if fmi3 else {}))
+    with _co_simulation_in_initialization(version) as (slave, refs, set_real, get_real):
         slave.exitInitializationMode()
         slave.doStep(0.0, COMMUNICATION_STEP)
         set_real([refs["mass"]], [900.0])  # a legal change between steps is taken
