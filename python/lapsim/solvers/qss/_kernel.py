@@ -12,6 +12,11 @@ effect is a new column, a new flag and a new term where the forces are formed:
 * ``_resistance``: ``F_z`` and the resistances at one point and speed;
 * ``_engine``: the full-load force from the powertrain's table (or per gear).
 
+The functions that run per point or per step allocate nothing and are compiled with
+``_nrt=False``: without numba's reference counting they pass arrays without an atomic incref /
+decref per call, which was most of the forward pass's time (736 -> 122 us a lap on the
+bundled circuit).  Only :func:`lap` and the batch drivers allocate.
+
 Both passes use the explicit midpoint rule (second order in ``ds``): the braking step from
 point j back to i evaluates the deceleration at the half step.  Work arrays are allocated per
 call and per sample: no state is kept between calls.
@@ -79,13 +84,21 @@ def _resistance(p, flags, i, q, fy, Z0, FG, CH, SH):
 @njit(cache=True, inline="always")   # numba-level inlining: no call or refcounts per step
 def _engine(p, flags, q, G, S, GEAR, H, HS, band, gr2):
     """(full-load force before force_scale, gear index) at q from the powertrain's tables."""
+    if flags[F_PER_GEAR]:
+        return _engine_per_gear(p, q, H, HS, band, gr2)
     x = q * p[XSCALE]
     jx = int(x)
-    if not flags[F_PER_GEAR]:
-        jo = jx + int(p[OFFSET])
-        return G[jo] + (x - jx) * S[jo], GEAR[jo]
-    # many rev limits in one batch: per-gear tables without the cut, the powertrain's caps
-    # (upshift speed below top, rev limit in top) and limiter ramp applied per sample
+    jo = jx + int(p[OFFSET])
+    return G[jo] + (x - jx) * S[jo], GEAR[jo]
+
+
+# a separate function so that the one-table lookup above, the common case, stays small
+@njit(cache=True, _nrt=False)
+def _engine_per_gear(p, q, H, HS, band, gr2):
+    """:func:`_engine` for many rev limits in one batch: per-gear tables without the cut, the
+    powertrain's caps (upshift speed below top, rev limit in top) and limiter ramp per sample."""
+    x = q * p[XSCALE]
+    jx = int(x)
     ng = H.shape[0]
     best, gi = 0.0, ng - 1
     xi = q * p[IFR2]
@@ -105,7 +118,7 @@ def _engine(p, flags, q, G, S, GEAR, H, HS, band, gr2):
     return best, gi
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _f_and_slope(p, flags, mk, z0, fg, wind, q):
     """f(q) = F_y^2 + F_res^2 - F_max^2 and df/dq for the corner-limit Newton."""
     mu, u0, u1, cd, cz, inv_ca = p[MU], p[U0], p[U1], p[CD], p[CZ], p[INV_CA]
@@ -125,7 +138,7 @@ def _f_and_slope(p, flags, mk, z0, fg, wind, q):
     return fy * fy + fres * fres - fmax * fmax, 2.0 * (fy * mk + fres * dres - fmax * mu * cz)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _corner_limit(p, flags, mk, z0, fg, wind):
     """Largest q with F_y^2 + F_res^2 <= F_max^2 at one point, capped at q_cap."""
     q_cap = p[QCAP]
@@ -167,7 +180,7 @@ def _corner_limit(p, flags, mk, z0, fg, wind):
     return q
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _backward(p, flags, V, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, n, ds, i_from, q, check):
     """Braking pass from point i_from + 1 down to 0 (mod n); True if it met the stored lap.
 
@@ -242,7 +255,7 @@ def _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2,
     return fx - fres, 2.0 * ds / meff, gi
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS,
              band, gr2, n, ds, i_from, i_to, q, check, state):
     """Acceleration pass, midpoint steps i -> i + 1 (mod n), clipped at the braking envelope.
