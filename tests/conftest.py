@@ -24,4 +24,14 @@ def car():
 def numbers_shown(request, capsys):
     """Context for a test's printout of what it measured: on the terminal under -v; otherwise
     captured like any output (shown only when the test fails), so that -q stays quiet."""
-    return capsys.disabled() if request.config.get_verbosity() > 0 else contextlib.nullcontext()
+    shown = request.config.get_verbosity() > 0
+
+    class _Shown:  # reusable: a test may print twice (capsys.disabled() is a one-shot context)
+        def __enter__(self):
+            self._context = capsys.disabled() if shown else contextlib.nullcontext()
+            return self._context.__enter__()
+
+        def __exit__(self, *exc):
+            return self._context.__exit__(*exc)
+
+    return _Shown()

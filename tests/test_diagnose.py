@@ -8,6 +8,7 @@ FMU driver lap against the held-out laps.
 """
 
 import dataclasses
+import html
 import json
 import math
 
@@ -199,7 +200,8 @@ def test_diagnose_cli_end_to_end(tmp_path, capsys):
     report = tmp_path / "diag.html"
     assert main(["diagnose", "--log", str(log), "--vehicle", str(EXAMPLE_VEHICLE), "--track", str(EXAMPLE_TRACK),
                  "--json", str(diag), "--report", str(report), "--quiet"]) == 0
-    assert "step 1: downforce" in capsys.readouterr().out
+    out, err = capsys.readouterr()
+    assert "step 1: downforce" in out
     summary = json.loads(diag.read_text())
     for key in ("cause", "parameter", "value", "uncertainty", "rmse_before_kmh", "rmse_after_kmh",
                 "lap_time_error_before_pct", "lap_time_error_after_pct", "candidates"):
@@ -220,6 +222,11 @@ def test_diagnose_cli_end_to_end(tmp_path, capsys):
     sources = {row["source"] for row in summary["envelope"]}
     assert sources == {"log", "base", "extended"}
     assert tmp_path.joinpath("diag.fmu").is_file()
+    # every warning said on stderr (the log's repairs, the circuit) is in the report's notes too
+    said = [line.split(": ", 2)[2] for line in err.splitlines() if ": warning " in line]
+    assert said, err
+    notes = page[page.index("Data notes"):]
+    assert all(html.escape(text) in notes for text in said)
 
 
 def test_diagnose_cli_bad_input(tmp_path, capsys):

@@ -359,7 +359,7 @@ def test_cli_bad_input_is_one_line_and_exit_2(case, tmp_path, capsys, logs):
 # ----------------------------------------------------------------------------- the real Fuji lap
 @pytest.mark.slow
 @pytest.mark.skipif(not FUJI.exists(), reason=f"real Fuji log not found at {FUJI_DIR}")
-def test_real_fuji_lap_identified_file_beats_the_hand_made_one(tmp_path, capsys):
+def test_real_fuji_lap_identified_file_beats_the_hand_made_one(tmp_path, capsys, numbers_shown):
     out, report, js = tmp_path / "superfj_identified.toml", tmp_path / "id.html", tmp_path / "id.json"
     code, text, err = run_cli(["identify", "--log", FUJI, "--mass-kg", 490, "--drive", "RWD", "--base", SUPERFJ,
                                "--out", out, "--report", report, "--json", js], capsys)
@@ -376,7 +376,7 @@ def test_real_fuji_lap_identified_file_beats_the_hand_made_one(tmp_path, capsys)
                                 "--report", tmp_path / f"{label}.html", "--json", mjson], capsys)
         assert code == 0, err
         metrics[label] = json.loads(mjson.read_text())
-    with capsys.disabled():
+    with numbers_shown:
         print("\n" + "=" * 70)
         print("Fuji Super FJ lap 1:57.476, lapsim identify --mass-kg 490 --drive RWD --base superfj.toml")
         print(text)
@@ -400,7 +400,7 @@ def test_real_fuji_lap_identified_file_beats_the_hand_made_one(tmp_path, capsys)
                             "--report", tmp_path / "env.html", "--json", tmp_path / "env.json"], capsys)
     assert code == 0, err
     envelope_error = json.loads((tmp_path / "env.json").read_text())["lap_time_error_pct"]
-    with capsys.disabled():
+    with numbers_shown:
         print(f"other lap 2:00.433: identified {metrics['identified, other lap']['lap_time_error_pct']:+.3f} %, "
               f"with the envelope's mu {envelope_mu:.3f}: {envelope_error:+.3f} %")
     assert abs(metrics["identified, other lap"]["lap_time_error_pct"]) < abs(envelope_error)

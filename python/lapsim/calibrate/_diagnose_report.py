@@ -98,8 +98,10 @@ def _envelope_table(diagnosis: Diagnosis):
     return wide.round(3)
 
 
-def diagnosis_html(diagnosis: Diagnosis, track, measured: Measured, title: str) -> str:
-    from lapsim.reporting import dataframe_table, gg_figure, html_report, mapping_table
+def diagnosis_html(diagnosis: Diagnosis, track, measured: Measured, title: str, notes=()) -> str:
+    """The diagnosis report; ``notes``: the warnings and data repairs said while reading the
+    logs and building the circuit (the same lines as on stderr), in a "Data notes" section."""
+    from lapsim.reporting import dataframe_table, gg_figure, html_report, mapping_table, notes_list
     import pandas as pd
 
     summary = diagnosis.to_json()
@@ -148,4 +150,6 @@ def diagnosis_html(diagnosis: Diagnosis, track, measured: Measured, title: str) 
     ]
     if diagnosis.skipped:
         sections.append(("Candidates not fitted", mapping_table(diagnosis.skipped, headers=("effect", "why"))))
+    if notes:
+        sections.append(("Data notes", notes_list(notes)))
     return html_report(title, sections)

@@ -555,8 +555,8 @@ def _cmd_diagnose(args) -> int:
         result.variant_fmu = fmu_out
     summary = result.to_json()
     summary["vehicle_file"] = str(vehicle_out)
-    page = diagnosis_html(result, track, laps_on_grid([fastest], track)[0], f"Diagnosis: {Path(args.log).name}") \
-        if args.report else None
+    page = diagnosis_html(result, track, laps_on_grid([fastest], track)[0], f"Diagnosis: {Path(args.log).name}",
+                          notes=_console(args).said) if args.report else None
     figure = None
     if args.figure:
         from lapsim.calibrate import candidates_figure

@@ -467,9 +467,15 @@ def compare_report_html(comparison, lap, track=None, vehicle=None, *, title: str
     sections.append(("Run parameters", run))
     all_notes = list(notes) + list(getattr(lap, "warnings", []) or [])
     if all_notes:
-        sections.append(("Data notes", "<ul>" + "".join(f"<li>{html.escape(str(n))}</li>" for n in all_notes)
-                         + "</ul>"))
+        sections.append(("Data notes", notes_list(all_notes)))
     return html_report(title, sections, intro="\n".join(intro))
+
+
+def notes_list(notes: Sequence[str]) -> str:
+    """The "Data notes" section of a report: every repair and warning said on stderr, unique,
+    in the order said, as an HTML list."""
+    unique = list(dict.fromkeys(str(n) for n in notes))
+    return "<ul>" + "".join(f"<li>{html.escape(n)}</li>" for n in unique) + "</ul>"
 
 
 def write_compare_report(path: str | os.PathLike, comparison, lap, track=None, vehicle=None, **options) -> Path:
