@@ -54,6 +54,20 @@ def test_downforce_enters_both_solvers_alike(track, car):
     assert abs(fmu.lap_time - qss.lap_time) / qss.lap_time <= 0.005
 
 
+def test_friction_ellipse_enters_both_solvers_alike(track, car):
+    """Less braking than cornering grip, less traction still (a beginner on slicks): the driver
+    brakes and drives to the ellipse as QSS does."""
+    mu = car.friction_coefficient
+    shaped = car.with_params(effects={"friction_ellipse": {"mu_braking": 0.75 * mu, "mu_traction": 0.6 * mu,
+                                                           "exponent": 2.5}})
+    qss, fmu = solve_qss(track, shaped), drive_lap(track, shaped)
+    assert qss.lap_time > solve_qss(track, car).lap_time * 1.003
+    assert abs(fmu.lap_time - qss.lap_time) / qss.lap_time <= 0.005
+    # the brakes reach the braking mu's limit and never pass it
+    limit = 0.75 * mu * car.mass * car.gravity
+    assert limit * 0.97 <= fmu.table["brake_force"].max() <= limit * (1 + 1e-9)
+
+
 def test_gear_selection_shifts_up_at_the_shift_speed_and_down_when_slow(car):
     overall = car.gear_ratios[0] * car.final_drive_ratio / car.wheel_radius
     at_shift = car.shift_speed / overall

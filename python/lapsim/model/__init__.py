@@ -20,6 +20,7 @@ from ._vehicle import (
     vehicle_from_dict,
     vehicle_to_dict,
 )
+from ._grip import GripCoefficients, grip_coefficients, longitudinal_grip
 from ._powertrain import (
     LIMITER_BAND_PARAMETER,
     GearRule,
@@ -54,6 +55,10 @@ from ._track import (
 )
 
 __all__ = [
+    "GripCoefficients",
+    "grip_coefficients",
+    "longitudinal_grip",
+
     "LIMITER_BAND_PARAMETER",
     "GearRule",
     "allowed_gears",

@@ -62,6 +62,7 @@ EFFECT_PARAMETERS: dict[str, tuple[str, ...]] = {
     "wind": ("speed_m_s", "direction_deg"),
     "shift_time": ("shift_time_s",),
     "power_loss": ("torque_scale",),
+    "friction_ellipse": ("mu_braking", "mu_traction", "exponent"),
 }
 # Parameters that would make an effect meaningless (a division by zero, negative inertia...).
 EFFECT_LIMITS = {
@@ -71,6 +72,9 @@ EFFECT_LIMITS = {
     "rotating_inertia.wheel_inertia_kg_m2": (">= 0", lambda x: x >= 0),
     "shift_time.shift_time_s": (">= 0", lambda x: x >= 0),
     "power_loss.torque_scale": ("> 0", lambda x: x > 0),
+    "friction_ellipse.mu_braking": ("> 0", lambda x: x > 0),
+    "friction_ellipse.mu_traction": ("> 0", lambda x: x > 0),
+    "friction_ellipse.exponent": ("in [1, 10]", lambda x: (x >= 1) & (x <= 10)),
 }
 
 # Vehicle field -> (TOML section, TOML key, file units per SI unit).

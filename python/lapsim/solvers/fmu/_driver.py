@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from lapsim.model import GearRule, limiter_band  # the powertrain rule
+from lapsim.model import grip_coefficients, longitudinal_grip  # the grip rule
 from lapsim.build import EXTENDED_MODEL, default_fmu_path
 from lapsim.errors import LapsimError
 from lapsim.model import best_gear, select_gear  # noqa: F401  (the driver's gear rule)
@@ -174,12 +175,15 @@ def rotating_mass(vehicle, gear: int) -> float:
     return (wheels + engine * ratio ** 2) / vehicle.wheel_radius ** 2
 
 
-def _tyre_force_available(vehicle, speed: float, curvature: float, grade: float) -> float:
-    """Longitudinal tyre force left on the friction circle (paper Eqs. 4-7, with downforce)."""
+def _tyre_force_available(vehicle, speed: float, curvature: float, grade: float, braking: bool) -> float:
+    """Longitudinal tyre force left on the friction circle (paper Eqs. 4-7, with downforce), or
+    on the friction ellipse with the braking or the traction mu (``lapsim.model``'s grip rule)."""
     downforce = 0.5 * vehicle.air_density * _effect(vehicle, "downforce", "cl_a_m2", 0.0) * speed * speed
-    grip = vehicle.friction_coefficient * (vehicle.mass * vehicle.gravity * math.cos(grade) + downforce)
+    normal = vehicle.mass * vehicle.gravity * math.cos(grade) + downforce
     lateral = vehicle.mass * speed * speed * abs(curvature)
-    return math.sqrt(max(grip * grip - lateral * lateral, 0.0))
+    grip = grip_coefficients(vehicle)
+    return longitudinal_grip(normal, lateral, grip.lateral, grip.braking if braking else grip.traction,
+                             grip.exponent)
 
 
 def _traction_limit(vehicle, accel: float, grade: float, speed: float) -> float:
@@ -195,7 +199,7 @@ def _traction_limit(vehicle, accel: float, grade: float, speed: float) -> float:
         load = static * chassis.front_weight_fraction - transfer
     else:
         load = static * (1.0 - chassis.front_weight_fraction) + transfer
-    return vehicle.friction_coefficient * max(load, 0.0)
+    return grip_coefficients(vehicle).traction * max(load, 0.0)
 
 
 class StuckLapError(LapsimError):
@@ -288,12 +292,13 @@ def drive_lap(track, vehicle, fmu: CarFmu | None = None, *, v0: float | None = N
                 shifting_until = time + shift_time
             gear = new_gear
 
-            available = _tyre_force_available(vehicle, v, curvature, grade)
+            braking = wanted < 0.0
+            available = _tyre_force_available(vehicle, v, curvature, grade, braking)
             if v > v_target:
                 # Over the curve the friction circle has no braking left (the lateral force
                 # grows with the excess speed); the driver trades cornering force to get back
                 # on it, as a real one does, rather than run ever faster into the corner.
-                available = _tyre_force_available(vehicle, v, 0.0, grade)
+                available = _tyre_force_available(vehicle, v, 0.0, grade, braking)
             # The rotating parts' share of an acceleration comes from the engine or the brakes,
             # not through the tyre contact (textbook Eq. 4.17).
             rotating = rotating_mass(vehicle, gear) * accel_wanted

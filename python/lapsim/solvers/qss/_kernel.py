@@ -6,9 +6,10 @@ physics is described in ``lapsim.solvers.qss``.  Every effect is a branch on a f
 loop, with its per-sample parameters in one row of ``P`` (column indices below), so that a new
 effect is a new column, a new flag and a new term where the forces are formed:
 
-* ``_grip``: the tyre force available along the path given the lateral force (the friction
-  circle ``sqrt(F_max^2 - F_y^2)``; a friction ellipse with separate lateral / braking /
-  traction mu and an exponent, or a load-sensitive mu, go here, not written yet);
+* ``_grip``: the tyre force available along the path given the lateral force: the friction
+  circle ``sqrt(F_max^2 - F_y^2)``, or with ``friction_ellipse`` the ellipse
+  ``(F_x / (mu_x F_z))^n + (F_y / (mu F_z))^n = 1`` with ``mu_x`` the braking or the traction
+  mu (``lapsim.model.longitudinal_grip`` is the same rule in numpy);
 * ``_resistance``: ``F_z`` and the resistances at one point and speed;
 * ``_engine``: the full-load force from the powertrain's table (or per gear).
 
@@ -38,24 +39,32 @@ MAX_LAPS = 12           # closed-lap passes stop when periodic, at the latest af
 
 # columns of the per-sample parameter matrix P
 (M, MU, U0, U1, CD, CZ, INV_CA, FBMAX, FSCALE, XSCALE, OFFSET, QCAP, MG, MA, MB, TL_SIGN, TL_FRAC,
- TL_HL, SHIFT_T, GSCALE, WC, WS, REV2_TOP, CAP2_LOW, IFR2) = range(25)
-N_PARAMS = 25
+ TL_HL, SHIFT_T, GSCALE, WC, WS, REV2_TOP, CAP2_LOW, IFR2, MU_B, MU_T, ELL_N) = range(28)
+N_PARAMS = 28
 
 # flags
-(F_GRADE, F_WIND, F_DOWN, F_CDRAG, F_ROT, F_TL, F_SHIFT, F_PER_GEAR, F_NEWTON) = range(9)
-N_FLAGS = 9
+(F_GRADE, F_WIND, F_DOWN, F_CDRAG, F_ROT, F_TL, F_SHIFT, F_PER_GEAR, F_NEWTON, F_ELLIPSE) = range(10)
+N_FLAGS = 10
 
 
 @njit(cache=True, inline="always")   # numba-level inlining: no call or refcounts per step
-def _grip(p, fz, fy, braking):
+def _grip(p, flags, fz, fy, braking):
     """Longitudinal tyre force left when the tyres carry the lateral force ``fy`` (>= 0).
 
-    The friction circle ``sqrt((mu F_z)^2 - F_y^2)``.  ``braking`` tells the two uses apart:
-    a friction ellipse (separate mu for lateral, braking and traction, with an exponent) or a
-    load-sensitive mu becomes a flag, its columns of P and a branch here (and the matching
-    condition in ``_corner_limit``).
+    The friction circle ``sqrt((mu F_z)^2 - F_y^2)``; with ``friction_ellipse`` the ellipse
+    ``mu_x F_z (1 - (F_y / (mu F_z))^n)^(1/n)``, ``mu_x`` the braking mu when ``braking``,
+    else the traction mu (``_corner_limit`` solves the same condition for the apex speed).
     """
     fmax = p[MU] * fz
+    if flags[F_ELLIPSE]:
+        if not fy < fmax:
+            return 0.0
+        r = fy / fmax
+        mux = p[MU_B] if braking else p[MU_T]
+        n = p[ELL_N]
+        if n == 2.0:
+            return mux * fz * math.sqrt(1.0 - r * r)
+        return mux * fz * (1.0 - r ** n) ** (1.0 / n)
     av2 = fmax * fmax - fy * fy
     return math.sqrt(av2) if av2 > 0.0 else 0.0
 
@@ -139,8 +148,48 @@ def _f_and_slope(p, flags, mk, z0, fg, wind, q):
 
 
 @njit(cache=True, _nrt=False)
+def _ellipse_and_slope(p, flags, mk, z0, fg, wind, q):
+    """f(q) = (F_res / (mu_x F_z))^n + (F_y / (mu F_z))^n - 1 and df/dq (friction ellipse):
+    ``mu_x`` the traction mu where the resistances need drive, the braking mu downhill."""
+    u0, u1, cd, cz, inv_ca, n = p[U0], p[U1], p[CD], p[CZ], p[INV_CA], p[ELL_N]
+    fy = mk * q
+    fz = z0 + cz * q
+    if flags[F_WIND]:
+        v = math.sqrt(max(q, 1e-12))
+        vr = v + wind
+        fd = cd * vr * abs(vr)
+        dfd = cd * abs(vr) / v
+    else:
+        fd = cd * q
+        dfd = cd
+    fres = fd + (u0 + u1 * q) * fz + fg + inv_ca * fy * fy
+    dres = dfd + u1 * fz + (u0 + u1 * q) * cz + 2.0 * inv_ca * fy * mk
+    mux = p[MU_T] if fres >= 0.0 else p[MU_B]
+    a = abs(fres) / (mux * fz)
+    b = fy / (p[MU] * fz)
+    da = (math.copysign(dres, fres) * fz - abs(fres) * cz) / (mux * fz * fz)
+    db = (mk * fz - fy * cz) / (p[MU] * fz * fz)
+    if n == 2.0:
+        return a * a + b * b - 1.0, 2.0 * (a * da + b * db)
+    an = a ** n if a > 0.0 else 0.0
+    bn = b ** n if b > 0.0 else 0.0
+    dan = n * an / a * da if a > 0.0 else 0.0
+    dbn = n * bn / b * db if b > 0.0 else 0.0
+    return an + bn - 1.0, dan + dbn
+
+
+@njit(cache=True, _nrt=False)
+def _usage_and_slope(p, flags, mk, z0, fg, wind, q):
+    """The corner-limit condition f(q) (<= 0: within the tyres' grip) and df/dq."""
+    if flags[F_ELLIPSE]:
+        return _ellipse_and_slope(p, flags, mk, z0, fg, wind, q)
+    return _f_and_slope(p, flags, mk, z0, fg, wind, q)
+
+
+@njit(cache=True, _nrt=False)
 def _corner_limit(p, flags, mk, z0, fg, wind):
-    """Largest q with F_y^2 + F_res^2 <= F_max^2 at one point, capped at q_cap."""
+    """Largest q with F_y^2 + F_res^2 <= F_max^2 (or within the friction ellipse) at one point,
+    capped at q_cap."""
     q_cap = p[QCAP]
     mu = p[MU]
     if not flags[F_NEWTON]:
@@ -157,15 +206,15 @@ def _corner_limit(p, flags, mk, z0, fg, wind):
         return min(q, q_cap)
     den = mk - mu * p[CZ]
     q = min(mu * z0 / den if den > 0.0 else math.inf, q_cap)
-    f0, _ = _f_and_slope(p, flags, mk, z0, fg, wind, q)
+    f0, _ = _usage_and_slope(p, flags, mk, z0, fg, wind, q)
     if not f0 > 0.0:
         return q
-    fa0, _ = _f_and_slope(p, flags, mk, z0, fg, wind, 0.0)
+    fa0, _ = _usage_and_slope(p, flags, mk, z0, fg, wind, 0.0)
     if fa0 >= 0.0:             # cannot even stand still (grade steeper than the grip)
         return Q_FLOOR
     lo, hi = 0.0, q
     for _ in range(200):
-        fa, dfa = _f_and_slope(p, flags, mk, z0, fg, wind, q)
+        fa, dfa = _usage_and_slope(p, flags, mk, z0, fg, wind, q)
         if fa > 0.0:
             hi = q
         else:
@@ -204,18 +253,18 @@ def _backward(p, flags, V, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, n, ds, i
         # stage 1 at point j, stage 2 at the middle of the step (track terms there: Xh[i])
         fy = MK[j] * q
         fz, fres = _resistance(p, flags, j, q, fy, Z0, FG, CH, SH)
-        fb = min(_grip(p, fz, fy, True), fbmax)
+        fb = min(_grip(p, flags, fz, fy, True), fbmax)
         qm = q + 0.5 * k2 * (fb + fres)
         if qm < Q_FLOOR:
             qm = Q_FLOOR
         for _ in range(MIDPOINT_PASSES - 1):
             fy = MKh[i] * qm
             fz, fres = _resistance(p, flags, i, qm, fy, Z0h, FGh, CHh, SHh)
-            fb = min(_grip(p, fz, fy, True), fbmax)
+            fb = min(_grip(p, flags, fz, fy, True), fbmax)
             qm = q + 0.5 * k2 * (fb + fres)
         fy = MKh[i] * qm
         fz, fres = _resistance(p, flags, i, qm, fy, Z0h, FGh, CHh, SHh)
-        fb = min(_grip(p, fz, fy, True), fbmax)
+        fb = min(_grip(p, flags, fz, fy, True), fbmax)
         qn = q + k2 * (fb + fres)
         if qn < Q_FLOOR:
             qn = Q_FLOOR
@@ -239,17 +288,17 @@ def _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2,
     ft = p[FSCALE] * table
     if flags[F_SHIFT]:
         ft = ft * (1.0 - cf)
-    avail = _grip(p, fz, fy, False)
+    avail = _grip(p, flags, fz, fy, False)
     fx = ft if ft < avail else avail
     if flags[F_ROT]:
         meff = p[MA] + p[MB] * gr2[gi]
     else:
         meff = m
     if flags[F_TL]:
-        den = 1.0 + p[TL_SIGN] * p[MU] * p[TL_HL] / meff
+        den = 1.0 + p[TL_SIGN] * p[MU_T] * p[TL_HL] / meff
         if den > 0.0:
             gsin = FG[i] / m if flags[F_GRADE] else 0.0
-            ftl = p[MU] * (p[TL_FRAC] * fz + p[TL_SIGN] * p[TL_HL] * (fres / meff - gsin)) / den
+            ftl = p[MU_T] * (p[TL_FRAC] * fz + p[TL_SIGN] * p[TL_HL] * (fres / meff - gsin)) / den
             if ftl < fx:
                 fx = ftl
     return fx - fres, 2.0 * ds / meff, gi

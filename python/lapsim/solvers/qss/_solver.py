@@ -73,6 +73,12 @@ shift_time       ``shift_time_s``: at every upshift in the forward pass the engi
                  over the next ``v t_s`` metres (a coast of ``t_s``).  The engaged gear only
                  goes down where the braking envelope holds the car, so a coast that drops the
                  speed below the shift point does not hunt between two gears.
+friction_ellipse ``mu_braking``, ``mu_traction``, ``exponent``: the friction circle becomes the
+                 ellipse ``(F_x / (mu_x F_z))^n + (F_y / (mu F_z))^n = 1`` (``lapsim.model``'s
+                 grip rule), ``mu = friction_coefficient`` the lateral grip, ``mu_x`` the
+                 braking mu in the braking pass and the traction mu in the acceleration pass,
+                 at the apex (the resistances need drive) and in the traction limit.  Not
+                 given: the lateral mu, exponent 2 (the circle).
 
 Kernel: ``lapsim.solvers.qss._kernel``, compiled with numba (cached on disk): the corner limits, the
 braking and the acceleration passes and the lap-time sum, one sample at a time with every
@@ -95,6 +101,7 @@ import pandas as pd
 
 from . import _kernel
 from lapsim.model import gear_torques, limiter_band, upshift_speed  # the powertrain rule
+from lapsim.model import longitudinal_grip  # the grip rule (the kernel has its numba copy)
 from lapsim.errors import LapsimError, TrackError, VehicleError
 from lapsim.model import EFFECT_LIMITS, EFFECT_PARAMETERS  # one table of effects and their bounds
 
@@ -189,6 +196,12 @@ _NEUTRAL = {
     "wind.direction_deg": 0.0,
     "shift_time.shift_time_s": 0.0,
     "power_loss.torque_scale": 1.0,
+    "friction_ellipse.exponent": 2.0,
+}
+# ... and those whose neutral value is a field of the vehicle (per sample).
+_NEUTRAL_FIELD = {
+    "friction_ellipse.mu_braking": "friction_coefficient",
+    "friction_ellipse.mu_traction": "friction_coefficient",
 }
 _TABLE_NODES = 8192        # force-table nodes per rev-limit group
 _TABLE_GROUPS_MAX = 16     # more distinct rev limits than this: per-gear evaluation instead
@@ -257,6 +270,8 @@ def _resolve(vehicle, params: Mapping | None) -> tuple[int, dict[str, np.ndarray
                     values[key] = np.full(n, float(vehicle.chassis.cg_height))
                 elif key in _NEUTRAL:
                     values[key] = np.full(n, _NEUTRAL[key])
+                elif key in _NEUTRAL_FIELD:
+                    values[key] = values[_NEUTRAL_FIELD[key]].copy()
                 else:
                     raise _fail(key, "is missing")
     unknown = set(effects_in) - set(EFFECT_PARAMETERS)
@@ -432,6 +447,15 @@ class _Setup:
             self.inv_ca = 0.0
         self.cdrag = not (isinstance(self.inv_ca, float) and self.inv_ca == 0.0)
         self.fbmax = val("max_brake_force")
+        # Friction ellipse: the braking and traction mu (the lateral mu without it).
+        self.ellipse = "friction_ellipse" in on
+        if self.ellipse:
+            self.mu_b = val("friction_ellipse.mu_braking")
+            self.mu_t = val("friction_ellipse.mu_traction")
+            self.ell_n = val("friction_ellipse.exponent")
+        else:
+            self.mu_b = self.mu_t = self.mu
+            self.ell_n = 2.0
         eta = val("driveline_efficiency")
         radius = val("wheel_radius")
         i_f = val("final_drive_ratio")
@@ -566,13 +590,12 @@ def _forces(su: _Setup, idx: np.ndarray, q: np.ndarray, half: bool = False) -> d
     else:
         fd = su.cd * q
     fres = fd + (su.u0 + su.u1 * q) * fz + fg + su.inv_ca * fy * fy
-    fmax = su.mu * fz
-    drive = np.minimum(ft, np.sqrt(np.maximum(fmax * fmax - fy * fy, 0.0)))
+    drive = np.minimum(ft, longitudinal_grip(fz, fy, su.mu, su.mu_t, su.ell_n))
     meff = su.meff_a + su.meff_b * su.gr2[gi] if su.rot else np.full_like(q, m)
     if su.tl:
-        den = 1.0 + su.tl_sign * su.mu * su.tl_hl / meff
+        den = 1.0 + su.tl_sign * su.mu_t * su.tl_hl / meff
         with np.errstate(divide="ignore", invalid="ignore"):
-            ftl = np.where(den > 0, su.mu * (su.tl_frac * fz + su.tl_sign * su.tl_hl * (fres / meff - fg / m)) / den,
+            ftl = np.where(den > 0, su.mu_t * (su.tl_frac * fz + su.tl_sign * su.tl_hl * (fres / meff - fg / m)) / den,
                            np.inf)
         drive = np.minimum(drive, ftl)
     return {"drive": drive, "fres": fres, "meff": meff, "gear": gi}
@@ -659,13 +682,17 @@ def _kernel_inputs(su: _Setup) -> tuple:
     put(k.FSCALE, su.force_scale)
     put(k.QCAP, su.q_cap)
     put(k.MG, su.mg)
+    put(k.MU_B, su.mu_b)
+    put(k.MU_T, su.mu_t)
+    put(k.ELL_N, su.ell_n)
     n = su.n
     empty = np.zeros(1)
     flags = np.zeros(k.N_FLAGS, dtype=np.bool_)
     flags[k.F_GRADE], flags[k.F_WIND], flags[k.F_DOWN] = su.grade_on, su.wind_on, su.down
     flags[k.F_CDRAG], flags[k.F_ROT], flags[k.F_TL], flags[k.F_SHIFT] = su.cdrag, su.rot, su.tl, su.shift
     flags[k.F_PER_GEAR] = su.per_gear
-    flags[k.F_NEWTON] = su.down or su.cdrag or su.wind_on
+    flags[k.F_ELLIPSE] = su.ellipse
+    flags[k.F_NEWTON] = su.down or su.cdrag or su.wind_on or su.ellipse
     if su.per_gear:
         put(k.XSCALE, su.xscale)
         put(k.IFR2, su.ifr * su.ifr)
