@@ -63,6 +63,9 @@ CASES = {
              "speed_m_s"),
     "shift_time": (lambda rng: {"shift_time_s": rng.uniform(0.2, 0.45)}, "shift_time_s"),
     "power_loss": (lambda rng: {"torque_scale": rng.uniform(0.82, 0.92)}, "torque_scale"),
+    # less braking than cornering grip (the touring car's mu is 1.2): +0.5 to +1.0 % lap time
+    "friction_ellipse": (lambda rng: {"mu_braking": rng.uniform(0.8, 0.95), "mu_traction": 1.2, "exponent": 2.0},
+                         "mu_braking"),
 }
 
 
