@@ -11,6 +11,7 @@ import dataclasses
 import html
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,7 +21,7 @@ from lapsim.calibrate import diagnose, track_with_log_elevation
 from lapsim.logs import read_log, split_laps
 from lapsim.analysis import synthesize, write_synthetic_log
 from lapsim.model import track_from_segments
-from lapsim.model import EXAMPLE_VEHICLE, load_vehicle
+from lapsim.model import EXAMPLE_VEHICLE, load_vehicle, save_vehicle
 
 RNG_SEED = 20261213
 
@@ -242,3 +243,44 @@ def test_diagnose_cli_bad_input(tmp_path, capsys):
     assert not (tmp_path / "d.json").exists()
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 2 and all(line.startswith("lapsim diagnose: error:") for line in lines)
+
+
+FUJI_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "aim_sfj_fuji"
+SUPERFJ = Path(__file__).resolve().parents[1] / "python" / "lapsim" / "data" / "superfj.toml"
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not FUJI_DIR.is_dir(), reason=f"the real Fuji laps are not here ({FUJI_DIR})")
+def test_real_fuji_lap_names_the_friction_ellipse_and_predicts_the_next_lap(tmp_path, capsys, numbers_shown):
+    """Issue 18 on the real data: the car corners at 1.5 g and brakes at 1.1 g, which one friction
+    circle cannot fit. Diagnosis of the 1:57.476 lap against the public-spec file must name the
+    ellipse, and the vehicle it writes must fit its own lap to 4.5 km/h and predict the next lap
+    (2:00.433, not seen by the fit) better than the calibrated circle does."""
+    own, other = FUJI_DIR / "fuji_sfj_lap_1m57_476.csv", FUJI_DIR / "fuji_sfj_lap_2m00_433.csv"
+    diag = tmp_path / "fuji_diag.json"
+    assert main(["diagnose", "--log", str(own), "--vehicle", str(SUPERFJ), "--track-from-log",
+                 "--no-fmu-check", "--json", str(diag), "--quiet"]) == 0
+    summary = json.loads(diag.read_text())
+    causes = summary["cause"] if isinstance(summary["cause"], list) else [summary["cause"]]
+    assert "friction_ellipse" in causes, summary["steps"]
+    written = load_vehicle(summary["vehicle_file"])
+    ellipse = written.effects["friction_ellipse"]
+    # what the log's envelope says: braking grip well below the lateral one
+    assert ellipse["mu_braking"] < written.friction_coefficient
+
+    def rmse(log, vehicle):
+        out = tmp_path / f"{log.stem}.{Path(vehicle).stem}.json"
+        assert main(["compare", "--log", str(log), "--vehicle", str(vehicle), "--track-from-log",
+                     "--report", str(out.with_suffix(".html")), "--json", str(out)]) == 0
+        return json.loads(out.read_text())["speed_rmse_kmh"]
+
+    own_after = rmse(own, summary["vehicle_file"])
+    base_vehicle = tmp_path / "circle.toml"   # the calibrated base model: the ellipse taken out
+    save_vehicle(load_vehicle(SUPERFJ).with_params(**summary["base_calibration"]["values"]), base_vehicle)
+    other_before, other_after = rmse(other, base_vehicle), rmse(other, summary["vehicle_file"])
+    capsys.readouterr()
+    with numbers_shown:
+        print(f"\nFuji: cause {causes}, ellipse {ellipse}; own lap RMSE {own_after:.2f} km/h; "
+              f"next lap {other_before:.2f} (circle) -> {other_after:.2f} km/h")
+    assert own_after <= 4.5
+    assert other_after < 0.9 * other_before
