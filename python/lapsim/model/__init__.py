@@ -36,23 +36,11 @@ from ._powertrain import (
     upshift_speed,
     wheel_force,
 )
-from ._track import (
-    EXAMPLE_TRACK,
-    ClosedLineFit,
-    Track,
-    elevation_profile,
-    fit_closed_line,
-    fuse_curvature,
-    remove_lap_drift,
-    smooth_closed_samples,
-    track_from_line,
-    latlon_from_tangent_plane,
-    load_track,
-    local_tangent_plane,
-    track_from_latlon,
-    track_from_segments,
-    track_from_xy,
-)
+from ._track import EXAMPLE_TRACK, Track, track_from_segments
+from ._geodesy import latlon_from_tangent_plane, local_tangent_plane
+from ._closed_line import ClosedLineFit, fit_closed_line, fuse_curvature, remove_lap_drift, smooth_closed_samples
+from ._track_lines import elevation_profile, track_from_latlon, track_from_line, track_from_xy
+from ._track_files import load_track
 
 __all__ = [
     "GripCoefficients",
