@@ -85,24 +85,19 @@ import pandas as pd
 
 from lapsim.errors import LapsimError, LogError
 from lapsim.identify._fits import (
-    RPM,
     U0_MAX_SE,
     U0_PLAUSIBLE,
-    BrakeFit,
     CoastFit,
     GearFit,
-    GripFit,
     LongitudinalFit,
-    Samples,
-    fit_brakes,
     fit_coastdown,
     fit_gears,
-    fit_grip,
     fit_longitudinal,
-    prepare_samples,
 )
+from lapsim.identify._grip import BrakeFit, GripFit, fit_brakes, fit_grip
+from lapsim.identify._samples import Samples, prepare_samples
 from lapsim.model import EXAMPLE_VEHICLE, MASS_RANGE_KG, MAX_GEARS, MAX_TABLE_POINTS, Vehicle, load_vehicle
-from lapsim.units import G0
+from lapsim.units import G0, RPM
 
 __all__ = ["Estimate", "Identification", "identify_vehicle", "identify_log", "MIN_MASS_KG", "MAX_MASS_KG"]
 
@@ -338,13 +333,25 @@ def _combine(estimates: list[dict]) -> tuple[float, float, float]:
     return mean, err * max(1.0, birge), birge
 
 
-# ============================================================================= main entry
-def identify_vehicle(data, mass, *, drive: str | None = None, base: Vehicle | None = None,
-                     final_drive: float | None = None, source: str = "", data_label: str = "all") -> Identification:
-    """Identify a vehicle from logged channels; see the module docstring."""
-    mass = _check_mass(mass)
-    frame, name = _data_frame(data)
-    source = source or name
+# ============================================================================= the steps
+@dataclass
+class _Draft:
+    """What :func:`identify_vehicle` collects on its way: the values with their sources, what is not
+    identified and why, the notes, and the changes to make to the base vehicle."""
+
+    base: Vehicle
+    base_source: str                         # "base" | "default"
+    values: dict[str, Estimate] = field(default_factory=dict)
+    missing: dict[str, str] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    changes: dict[str, Any] = field(default_factory=dict)
+
+    def keep(self, key, value, unit="", note=""):
+        """The base vehicle's value, kept."""
+        self.values[key] = Estimate(value, self.base_source, None, unit, note)
+
+
+def _check_inputs(frame: pd.DataFrame, source: str, drive: str | None, final_drive: float | None) -> None:
     for col in ("time", "speed"):
         if col not in frame:
             raise LogError(f"{source}: no {col!r} channel (identify needs time and speed; "
@@ -355,20 +362,12 @@ def identify_vehicle(data, mass, *, drive: str | None = None, base: Vehicle | No
         raise LapsimError(f"drive must be FWD, RWD or AWD (got {drive!r})")
     if final_drive is not None and not (math.isfinite(final_drive) and final_drive > 0):
         raise LapsimError(f"final drive must be a positive number (got {final_drive!r})")
-    base_source = "base" if base is not None else "default"
-    base = base if base is not None else load_vehicle(EXAMPLE_VEHICLE)
-    base_name = base.name
-    g = base.gravity
-    values: dict[str, Estimate] = {}
-    missing: dict[str, str] = {}
-    notes: list[str] = []
 
-    def keep(key, value, unit="", note=""):
-        values[key] = Estimate(value, base_source, None, unit, note)
 
-    s = prepare_samples(frame)
-    if not s.valid.any() or np.nanmax(s.v) < 5.0:
-        raise LogError(f"{source}: the car never moves faster than 5 m/s: nothing to identify")
+def _given_and_assumed(d: _Draft, s: Samples, mass: float, drive: str | None, final_drive: float | None,
+                       fd: float) -> None:
+    """The values given on the command line or kept from the base, and the notes on the samples."""
+    values, notes, keep, base, base_source = d.values, d.notes, d.keep, d.base, d.base_source
     values["mass_kg"] = Estimate(mass, "given", None, "kg", "vehicle with driver, from the command line")
     values["drive"] = Estimate(drive or base.drive, "given" if drive else base_source)
     notes.append(f"longitudinal acceleration from the {s.accel_source}; "
@@ -378,10 +377,8 @@ def identify_vehicle(data, mass, *, drive: str | None = None, base: Vehicle | No
         notes.append("no throttle channel: full load is found from positive acceleration between shifts, "
                      "and lift-off (coast-down) phases cannot be found")
     rho, area, u1 = base.air_density, base.frontal_area, base.rolling_resistance_u1
-    cla_base = float(base.effects.get("downforce", {}).get("cl_a_m2", 0.0))
     eta = base.driveline_efficiency
     R = base.wheel_radius
-    fd = float(final_drive) if final_drive is not None else base.final_drive_ratio
     keep("driveline_efficiency", eta, "", "assumed (a log cannot separate it from the engine torque): the "
          "torque curve is the wheel torque divided by this value")
     keep("rolling_radius_m", R, "m", "not identifiable from GPS speed and rpm alone")
@@ -390,18 +387,16 @@ def identify_vehicle(data, mass, *, drive: str | None = None, base: Vehicle | No
     keep("rolling_resistance_u1_s2_m2", u1, "s^2/m^2", "not separable from drag (both grow with v^2)")
     values["final_drive_ratio"] = Estimate(fd, "given" if final_drive is not None else base_source, None, "",
                                            "splits the overall ratios into gearbox x final drive")
-    # c2 and c0 of the base, the starting point: the rolling term that grows with v^2 belongs to c2
-    c2_roll = u1 * mass * g + base.rolling_resistance_u0 * 0.5 * rho * cla_base
-    c2_base = 0.5 * rho * base.drag_coefficient * area + c2_roll
-    c0_base = base.rolling_resistance_u0
 
-    # ---------------------------------------------------------------- gears
-    gears = fit_gears(s, max_gears=MAX_GEARS)
-    changes: dict[str, Any] = {"mass": mass, "drive": drive or base.drive, "final_drive_ratio": fd}
+
+def _identify_gears(d: _Draft, gears: GearFit, fd: float) -> list[int]:
+    """Gear ratios, shift and rev limit from the gear fit; returns the base gear number of each cluster."""
+    values, missing, notes, changes, keep = d.values, d.missing, d.notes, d.changes, d.keep
+    base, base_source = d.base, d.base_source
+    R = base.wheel_radius
     gear_numbers: list[int] = []
     if gears.identified:
         overall = gears.centres * R
-        base_overall = np.asarray(base.overall_ratios) * (fd / base.final_drive_ratio)
         idx = _match_gears(overall, np.asarray(base.gear_ratios) * fd)
         n = max(len(base.gear_ratios), max(idx) + 1) if gears.n < len(base.gear_ratios) else gears.n
         n = min(n, MAX_GEARS)
@@ -445,14 +440,16 @@ def identify_vehicle(data, mass, *, drive: str | None = None, base: Vehicle | No
         keep("gear_ratios", list(base.gear_ratios))
         keep("shift_rpm", base.shift_speed / RPM, "rpm")
         keep("rev_limit_rpm", base.rev_limit / RPM, "rpm")
+    return gear_numbers
 
-    # ---------------------------------------------------------------- torque, drag, rolling resistance
-    lf = fit_longitudinal(s, gears, mass=mass, eta=eta, gravity=g, c2_given=c2_base, c0_given=c0_base)
-    coast = fit_coastdown(s, gears if gears.identified else None, gravity=g)
+
+def _identify_rolling_resistance(d: _Draft, lf: LongitudinalFit, coast: CoastFit, coast_combinable: bool,
+                                 c0_base: float) -> tuple[float | None, float, float | None]:
+    """u0 from the full-load phases and the coast-down: (identified u0 or None, final u0, its se)."""
+    values, missing, notes, changes, keep, base_source = d.values, d.missing, d.notes, d.changes, d.keep, d.base_source
     c0 = lf.c0 if lf.identified and lf.c0_estimated else None
     c0_se = lf.c0_se if c0 is not None else None
     c0_src = "full-load phases"
-    coast_combinable = coast.identified and not (coast.in_gear_fraction is not None and coast.in_gear_fraction > 0.5)
     if coast.identified:
         if coast_combinable and coast.u0_se and coast.u0_se < U0_MAX_SE:
             if c0 is None:
@@ -481,8 +478,15 @@ def identify_vehicle(data, mass, *, drive: str | None = None, base: Vehicle | No
         changes["rolling_resistance_u0"] = c0
         values["rolling_resistance_u0"] = Estimate(c0, "log", c0_se, "", f"from the {c0_src}; only "
                                                    "plausible, it is the weakest value of the fit")
+    return c0, c0_final, c0_final_se
 
-    brakes = fit_brakes(s, mass=mass, gravity=g, c2=c2_base, c0=c0_final, estimate_c2=True)
+
+def _identify_drag(d: _Draft, lf: LongitudinalFit, brakes: BrakeFit, coast: CoastFit, coast_combinable: bool,
+                   mass: float, c2_roll: float, c2_base: float) -> tuple[list[dict], float]:
+    """CdA from the resolved c2 estimates combined: (every estimate, the final c2)."""
+    values, missing, notes, changes, keep = d.values, d.missing, d.notes, d.changes, d.keep
+    base, base_source = d.base, d.base_source
+    rho, area, u1 = base.air_density, base.frontal_area, base.rolling_resistance_u1
     drag: list[dict] = []
     if lf.identified and lf.c2_estimated and lf.c2_se:
         drag.append({"method": "full-load phases (joint with the torque curve)", "value": lf.c2, "se": lf.c2_se})
@@ -491,44 +495,44 @@ def identify_vehicle(data, mass, *, drive: str | None = None, base: Vehicle | No
     if coast.identified and coast.k2_se:
         drag.append({"method": "coast-down (lift-off phases)", "value": coast.k2 * mass, "se": coast.k2_se * mass,
                      "upper_bound_only": not coast_combinable})
-    for d in drag:
-        d["cda_m2"] = (d["value"] - c2_roll) / (0.5 * rho)
-        d["cda_se_m2"] = d["se"] / (0.5 * rho)
-        d["resolved"] = bool(d["value"] > 0 and d["se"] < RESOLVED_REL_SE * d["value"]
-                             and not d.get("upper_bound_only"))
-    usable = [d for d in drag if d["resolved"]]
+    for e in drag:
+        e["cda_m2"] = (e["value"] - c2_roll) / (0.5 * rho)
+        e["cda_se_m2"] = e["se"] / (0.5 * rho)
+        e["resolved"] = bool(e["value"] > 0 and e["se"] < RESOLVED_REL_SE * e["value"]
+                             and not e.get("upper_bound_only"))
+    usable = [e for e in drag if e["resolved"]]
     if usable:
         c2, c2_se, birge = _combine(usable)
         if birge > 2.0:
             notes.append("the drag estimates disagree (Birge ratio {:.1f}): {}; the combined value's "
                          "uncertainty is scaled up".format(birge, "; ".join(
-                             f"{d['method']} CdA {d['cda_m2']:.3f} +- {d['cda_se_m2']:.3f}" for d in usable)))
+                             f"{e['method']} CdA {e['cda_m2']:.3f} +- {e['cda_se_m2']:.3f}" for e in usable)))
         cda = (c2 - c2_roll) / (0.5 * rho)
         cda_se = c2_se / (0.5 * rho)
         if cda <= 0:
             notes.append(f"the identified CdA {cda:.3f} m^2 is not positive: drag kept from the base")
             usable = []
     if usable:
-        values["cda_m2"] = Estimate(cda, "log", cda_se, "m^2", "from " + " and ".join(d["method"] for d in usable)
+        values["cda_m2"] = Estimate(cda, "log", cda_se, "m^2", "from " + " and ".join(e["method"] for e in usable)
                                     + f"; u1 = {u1:g} s^2/m^2 of the base taken off")
         values["drag_coefficient"] = Estimate(cda / area, "log", cda_se / area, "",
                                               f"CdA / frontal area ({area:g} m^2, base)")
         changes["drag_coefficient"] = cda / area
         c2_final = c2
     else:
-        why = "; ".join(f"{d['method']}: {d['value']:.3g} +- {d['se']:.2g} N s^2/m^2" for d in drag) or \
+        why = "; ".join(f"{e['method']}: {e['value']:.3g} +- {e['se']:.2g} N s^2/m^2" for e in drag) or \
             "no full-load, braking or coast-down phase resolves it"
         missing["cda_m2"] = f"not identifiable ({why}); kept from the {base_source} vehicle"
         keep("cda_m2", base.drag_coefficient * area, "m^2")
         keep("drag_coefficient", base.drag_coefficient)
         c2_final = c2_base
-    if not coast.identified:
-        missing["coastdown"] = coast.reason
-    # refit the torque with the final drag and rolling resistance
-    if lf.identified:
-        lf = fit_longitudinal(s, gears, mass=mass, eta=eta, gravity=g, c2_given=c2_final, c0_given=c0_final,
-                              c2_fixed=True, c0_fixed=True)
-        lf.c0, lf.c0_estimated, lf.c0_se = c0_final, c0 is not None, c0_final_se
+    return drag, c2_final
+
+
+def _identify_torque(d: _Draft, lf: LongitudinalFit) -> None:
+    """The torque table, peak torque and power from the (refitted) full-load fit."""
+    values, missing, changes, keep, base = d.values, d.missing, d.changes, d.keep, d.base
+    eta = base.driveline_efficiency
     if lf.identified:
         speeds, torques, tsrc = _torque_table(lf, base)
         changes["engine_speed_table"] = tuple(speeds)
@@ -552,8 +556,10 @@ def identify_vehicle(data, mass, *, drive: str | None = None, base: Vehicle | No
         keep("engine_torque_nm", list(base.engine_torque_table), "N m")
         keep("engine_speed_rpm", [w / RPM for w in base.engine_speed_table], "rpm")
 
-    # ---------------------------------------------------------------- grip and brakes
-    grip = fit_grip(s, mass=mass, gravity=g, c2=c2_final, c0=c0_final, rho=rho)
+
+def _identify_grip(d: _Draft, grip: GripFit) -> None:
+    """The friction coefficient (grip used at the apexes), the envelope and any downforce."""
+    values, missing, notes, changes, keep, base = d.values, d.missing, d.notes, d.changes, d.keep, d.base
     if grip.identified:
         envelope_note = (f"{100 * grip.quantile:.0f} % quantile of the combined tyre acceleration on the "
                          f"braking / cornering side, noise bias {grip.noise_bias_g:.3f} g removed")
@@ -578,7 +584,11 @@ def identify_vehicle(data, mass, *, drive: str | None = None, base: Vehicle | No
     else:
         missing["friction_coefficient"] = grip.reason
         keep("friction_coefficient", base.friction_coefficient)
-    brakes = fit_brakes(s, mass=mass, gravity=g, c2=c2_final, c0=c0_final, estimate_c2=True)
+
+
+def _identify_brakes(d: _Draft, brakes: BrakeFit, mass: float) -> None:
+    """Peak deceleration, the brake force bound and the brake gain."""
+    values, missing, changes, base = d.values, d.missing, d.changes, d.base
     if brakes.peak_decel is not None:
         values["peak_deceleration_g"] = Estimate(brakes.peak_decel / G0, "log", None, "g",
                                                  "kinematic deceleration with grade, smoothed over 0.25 s")
@@ -598,15 +608,68 @@ def identify_vehicle(data, mass, *, drive: str | None = None, base: Vehicle | No
                                                      "braking phases")
     else:
         missing["brake_gain_m_s2_per_bar"] = brakes.reason or "no brake pressure channel"
+
+
+# ============================================================================= main entry
+def identify_vehicle(data, mass, *, drive: str | None = None, base: Vehicle | None = None,
+                     final_drive: float | None = None, source: str = "", data_label: str = "all") -> Identification:
+    """Identify a vehicle from logged channels; see the module docstring."""
+    mass = _check_mass(mass)
+    frame, name = _data_frame(data)
+    source = source or name
+    _check_inputs(frame, source, drive, final_drive)
+    base_source = "base" if base is not None else "default"
+    base = base if base is not None else load_vehicle(EXAMPLE_VEHICLE)
+    base_name = base.name
+    g = base.gravity
+    d = _Draft(base, base_source)
+
+    s = prepare_samples(frame)
+    if not s.valid.any() or np.nanmax(s.v) < 5.0:
+        raise LogError(f"{source}: the car never moves faster than 5 m/s: nothing to identify")
+    fd = float(final_drive) if final_drive is not None else base.final_drive_ratio
+    _given_and_assumed(d, s, mass, drive, final_drive, fd)
+    rho, u1, eta = base.air_density, base.rolling_resistance_u1, base.driveline_efficiency
+    cla_base = float(base.effects.get("downforce", {}).get("cl_a_m2", 0.0))
+    # c2 and c0 of the base, the starting point: the rolling term that grows with v^2 belongs to c2
+    c2_roll = u1 * mass * g + base.rolling_resistance_u0 * 0.5 * rho * cla_base
+    c2_base = 0.5 * rho * base.drag_coefficient * base.frontal_area + c2_roll
+    c0_base = base.rolling_resistance_u0
+
+    gears = fit_gears(s, max_gears=MAX_GEARS)
+    d.changes.update({"mass": mass, "drive": drive or base.drive, "final_drive_ratio": fd})
+    gear_numbers = _identify_gears(d, gears, fd)
+
+    # torque, drag, rolling resistance
+    lf = fit_longitudinal(s, gears, mass=mass, eta=eta, gravity=g, c2_given=c2_base, c0_given=c0_base)
+    coast = fit_coastdown(s, gears if gears.identified else None, gravity=g)
+    coast_combinable = coast.identified and not (coast.in_gear_fraction is not None and coast.in_gear_fraction > 0.5)
+    c0, c0_final, c0_final_se = _identify_rolling_resistance(d, lf, coast, coast_combinable, c0_base)
+    brakes = fit_brakes(s, mass=mass, gravity=g, c2=c2_base, c0=c0_final, estimate_c2=True)
+    drag, c2_final = _identify_drag(d, lf, brakes, coast, coast_combinable, mass, c2_roll, c2_base)
+    if not coast.identified:
+        d.missing["coastdown"] = coast.reason
+    # refit the torque with the final drag and rolling resistance
+    if lf.identified:
+        lf = fit_longitudinal(s, gears, mass=mass, eta=eta, gravity=g, c2_given=c2_final, c0_given=c0_final,
+                              c2_fixed=True, c0_fixed=True)
+        lf.c0, lf.c0_estimated, lf.c0_se = c0_final, c0 is not None, c0_final_se
+    _identify_torque(d, lf)
+
+    # grip and brakes
+    grip = fit_grip(s, mass=mass, gravity=g, c2=c2_final, c0=c0_final, rho=rho)
+    _identify_grip(d, grip)
+    brakes = fit_brakes(s, mass=mass, gravity=g, c2=c2_final, c0=c0_final, estimate_c2=True)
+    _identify_brakes(d, brakes, mass)
     if lf.identified and lf.notes:
-        notes.extend(n for n in lf.notes if n not in notes)
-    notes.extend(coast.notes)
+        d.notes.extend(n for n in lf.notes if n not in d.notes)
+    d.notes.extend(coast.notes)
 
     label = f"identified from {source}" + (f" ({data_label})" if data_label and data_label != "all" else "")
-    changes["name"] = f"{base.name}, {label}"
-    vehicle = base.with_params(**changes)
-    return Identification(vehicle=vehicle, base=base, base_source=base_source, base_name=base_name, values=values,
-                          not_identified=missing, notes=notes, samples=s, gears=gears, longitudinal=lf,
+    d.changes["name"] = f"{base.name}, {label}"
+    vehicle = base.with_params(**d.changes)
+    return Identification(vehicle=vehicle, base=base, base_source=base_source, base_name=base_name, values=d.values,
+                          not_identified=d.missing, notes=d.notes, samples=s, gears=gears, longitudinal=lf,
                           coast=coast, brakes=brakes, grip=grip, drag_estimates=drag, gear_numbers=gear_numbers,
                           source=source, data_label=data_label)
 
