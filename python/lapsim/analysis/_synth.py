@@ -117,6 +117,33 @@ class SyntheticSession:
     grip_use: list[float] = field(default_factory=list)
 
 
+def _gps_positions(rng, sensors: SensorModel, track, t, x, y, pieces, lap_times, offset, sample_rate_hz):
+    """The logged GPS positions (east, north) at the rows t: the true x, y plus the sensor's noise,
+    held between fixes when the receiver is slower than the logger."""
+    s_closed = np.append(track.s, track.length)
+    if sensors.gps_rate_hz is None:
+        x_noisy = x + _correlated_noise(rng, sensors.position_m, t.size, sample_rate_hz, sensors.gps_correlation_s)
+        y_noisy = y + _correlated_noise(rng, sensors.position_m, t.size, sample_rate_hz, sensors.gps_correlation_s)
+        if sensors.gps_white_m > 0:
+            x_noisy = x_noisy + rng.normal(0.0, sensors.gps_white_m, t.size)
+            y_noisy = y_noisy + rng.normal(0.0, sensors.gps_white_m, t.size)
+    else:
+        # fixes at the receiver's rate; the logger writes the last fix on every row until the next
+        t_fix = np.arange(0.0, offset, 1.0 / sensors.gps_rate_hz)
+        fix_s = np.empty_like(t_fix)
+        fix_lap = np.searchsorted(np.cumsum(lap_times), t_fix, side="right")
+        for k, piece in enumerate(pieces):
+            rows = fix_lap == k
+            fix_s[rows] = np.interp(t_fix[rows], piece["t"], piece["s_lap"])
+        noise = [_correlated_noise(rng, sensors.position_m, t_fix.size, sensors.gps_rate_hz, sensors.gps_correlation_s)
+                 + rng.normal(0.0, sensors.gps_white_m, t_fix.size) for _ in range(2)]
+        fix_x = np.interp(fix_s, s_closed, np.append(track.x, track.x[0])) + noise[0]
+        fix_y = np.interp(fix_s, s_closed, np.append(track.y, track.y[0])) + noise[1]
+        last = np.clip(np.searchsorted(t_fix, t + 1e-9, side="right") - 1, 0, t_fix.size - 1)
+        x_noisy, y_noisy = fix_x[last], fix_y[last]
+    return x_noisy, y_noisy
+
+
 def synthesize(track, vehicle, *, laps: int = 3, seed: int = 0, sensors: SensorModel = SensorModel(),
                origin: tuple[float, float] = (35.37, 138.93), base_altitude_m: float = 600.0,
                sample_rate_hz: float = 20.0, accel_rate_hz: float = 25.0, fmu=None) -> SyntheticSession:
@@ -167,26 +194,7 @@ def synthesize(track, vehicle, *, laps: int = 3, seed: int = 0, sensors: SensorM
     x = np.interp(s_lap, s_closed, np.append(track.x, track.x[0]))
     y = np.interp(s_lap, s_closed, np.append(track.y, track.y[0]))
     heading = np.arctan2(np.gradient(x), np.gradient(y)) % (2 * np.pi)  # compass: clockwise from north
-    if sensors.gps_rate_hz is None:
-        x_noisy = x + _correlated_noise(rng, sensors.position_m, t.size, sample_rate_hz, sensors.gps_correlation_s)
-        y_noisy = y + _correlated_noise(rng, sensors.position_m, t.size, sample_rate_hz, sensors.gps_correlation_s)
-        if sensors.gps_white_m > 0:
-            x_noisy = x_noisy + rng.normal(0.0, sensors.gps_white_m, t.size)
-            y_noisy = y_noisy + rng.normal(0.0, sensors.gps_white_m, t.size)
-    else:
-        # fixes at the receiver's rate; the logger writes the last fix on every row until the next
-        t_fix = np.arange(0.0, offset, 1.0 / sensors.gps_rate_hz)
-        fix_s = np.empty_like(t_fix)
-        fix_lap = np.searchsorted(np.cumsum(lap_times), t_fix, side="right")
-        for k, piece in enumerate(pieces):
-            rows = fix_lap == k
-            fix_s[rows] = np.interp(t_fix[rows], piece["t"], piece["s_lap"])
-        noise = [_correlated_noise(rng, sensors.position_m, t_fix.size, sensors.gps_rate_hz, sensors.gps_correlation_s)
-                 + rng.normal(0.0, sensors.gps_white_m, t_fix.size) for _ in range(2)]
-        fix_x = np.interp(fix_s, s_closed, np.append(track.x, track.x[0])) + noise[0]
-        fix_y = np.interp(fix_s, s_closed, np.append(track.y, track.y[0])) + noise[1]
-        last = np.clip(np.searchsorted(t_fix, t + 1e-9, side="right") - 1, 0, t_fix.size - 1)
-        x_noisy, y_noisy = fix_x[last], fix_y[last]
+    x_noisy, y_noisy = _gps_positions(rng, sensors, track, t, x, y, pieces, lap_times, offset, sample_rate_hz)
     latitude, longitude = latlon_from_tangent_plane(x_noisy, y_noisy, *origin)
     elevation = (np.interp(s_lap, s_closed, np.append(track.elevation, track.elevation[0]))
                  if track.elevation is not None else np.zeros_like(t))
