@@ -123,3 +123,11 @@ def test_building_without_the_compiler_is_a_one_line_error():
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "build extra" in lines[0] and "Traceback" not in done.stderr
+
+
+def test_one_geodesy_implementation():
+    """Latitude/longitude become metres in one place (issue 10: laps and track had two rules that
+    differed by 1e-5 relative, so a log's lap gate and its circuit disagreed by centimetres)."""
+    owners = sorted(p.relative_to(PACKAGE).as_posix() for p in MODULES
+                    if "6378137" in p.read_text(encoding="utf-8"))
+    assert owners == ["model/_geodesy.py"]

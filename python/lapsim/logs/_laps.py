@@ -77,7 +77,7 @@ from lapsim.logs._gps_circuit import (  # re-exported: the contract puts them in
     check_lap_against_track,
 )
 from lapsim.logs._interp import ANGLE_CHANNELS, interp_column
-from lapsim.model import Track
+from lapsim.model import Track, local_tangent_plane
 
 if TYPE_CHECKING:  # pragma: no cover
     from lapsim.logs._read import Log
@@ -92,25 +92,18 @@ __all__ = [
     "check_lap_against_track",
 ]
 
-_WGS84_A = 6378137.0
-_WGS84_E2 = 6.69437999014e-3
-
 
 # ----------------------------------------------------------------------------- helpers
-def local_xy(lat_deg, lon_deg, lat0_deg: float, lon0_deg: float) -> tuple[np.ndarray, np.ndarray]:
-    """East/north metres from (lat0, lon0): equirectangular with WGS84 radii at lat0.
-
-    Good to about 1e-5 relative over a circuit (a few km); NaN in, NaN out.
-    """
+def _east_north(lat_deg, lon_deg, lat0_deg: float, lon0_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """East/north metres from (lat0, lon0) by :func:`lapsim.model.local_tangent_plane`; NaN where
+    there is no fix (NaN or out-of-range latitude / longitude in)."""
     lat = np.asarray(lat_deg, dtype=float)
     lon = np.asarray(lon_deg, dtype=float)
-    phi0 = math.radians(lat0_deg)
-    s2 = math.sin(phi0) ** 2
-    n_radius = _WGS84_A / math.sqrt(1.0 - _WGS84_E2 * s2)
-    m_radius = _WGS84_A * (1.0 - _WGS84_E2) / (1.0 - _WGS84_E2 * s2) ** 1.5
-    dlon = (lon - lon0_deg + 180.0) % 360.0 - 180.0
-    x = np.radians(dlon) * n_radius * math.cos(phi0)
-    y = np.radians(lat - lat0_deg) * m_radius
+    x = np.full(lat.shape, np.nan)
+    y = np.full(lat.shape, np.nan)
+    fix = np.isfinite(lat) & np.isfinite(lon) & (np.abs(lat) <= 90.0)
+    if fix.any():
+        x[fix], y[fix] = local_tangent_plane(lat[fix], lon[fix], lat0_deg, lon0_deg)
     return x, y
 
 
@@ -191,14 +184,14 @@ def _gps_crossings(log: "Log", start_finish, gate_width_m: float, min_lap_time_s
     k0 = int(np.argmax(good))
     if start_finish is None:
         lat0, lon0 = float(lat[k0]), float(lon[k0])
-        x, y = local_xy(lat, lon, lat0, lon0)
+        x, y = _east_north(lat, lon, lat0, lon0)
         k_ref = k0
     else:
         try:
             lat0, lon0 = float(start_finish[0]), float(start_finish[1])
         except (TypeError, ValueError, IndexError):
             raise LogError(f"{name}: start_finish must be (latitude_deg, longitude_deg)") from None
-        x, y = local_xy(lat, lon, lat0, lon0)
+        x, y = _east_north(lat, lon, lat0, lon0)
         dist = np.where(good, np.hypot(x, y), np.inf)
         k_ref = int(np.argmin(dist))
         if dist[k_ref] > gate_width_m:
@@ -298,7 +291,7 @@ def _gps_path(data: pd.DataFrame) -> tuple[np.ndarray | None, str]:
     lon = data["longitude"].to_numpy(float)
     if not (np.isfinite(lat).all() and np.isfinite(lon).all()):
         return None, f"{int((~(np.isfinite(lat) & np.isfinite(lon))).sum())} samples without GPS fix"
-    x, y = local_xy(lat, lon, float(lat[0]), float(lon[0]))
+    x, y = _east_north(lat, lon, float(lat[0]), float(lon[0]))
     seg = np.hypot(np.diff(x), np.diff(y))
     if "speed" in data:
         dt = np.diff(data["time"].to_numpy(float))
