@@ -215,6 +215,32 @@ def test_downforce_shows_as_an_envelope_growing_with_v2():
     assert result.vehicle.friction_coefficient == pytest.approx(1.45, rel=0.05)
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("mu_braking", [1.05, None], ids=["ellipse", "circle"])
+def test_braking_grip_below_the_cornering_grip_is_written_as_the_friction_ellipse(mu_braking):
+    """Issue 18: a car that corners at 1.45 g and brakes at 1.05 g is written with the ellipse's
+    braking mu; a car on the circle keeps the circle (no false ellipse)."""
+    truth = formula_truth()
+    if mu_braking is not None:
+        truth = truth.with_params(effects={"friction_ellipse": {"mu_braking": mu_braking, "mu_traction": 1.45,
+                                                                "exponent": 2.0}})
+    session = synthesize(load_track(EXAMPLE_TRACK), truth, laps=3, seed=8)
+    result = identify_vehicle(session.channels, truth.mass, base=load_vehicle(SUPERFJ))
+    grip = result.grip
+    print(f"\nhidden braking mu {mu_braking} (cornering 1.45): braking grip used {grip.braking_mu:.3f} "
+          f"+- {grip.braking_mu_se:.3f} over {len(grip.braking_zones)} zones, apex mu {grip.apex_mu:.3f}")
+    assert len(grip.braking_zones) >= 6
+    assert result.vehicle.friction_coefficient == pytest.approx(1.45, rel=0.05)
+    if mu_braking is None:
+        assert "friction_ellipse" not in result.vehicle.effects
+        assert grip.braking_mu == pytest.approx(1.45, rel=0.08)
+    else:
+        ellipse = result.vehicle.effects["friction_ellipse"]
+        assert ellipse["mu_braking"] == pytest.approx(mu_braking, rel=0.05)
+        assert ellipse["mu_traction"] == pytest.approx(result.vehicle.friction_coefficient)
+        assert result.values["friction_ellipse.mu_braking"].source == "log"
+
+
 # ----------------------------------------------------------------------------- coast-down
 def _coast_log(cda=0.8, u0=0.015, mass=1150.0, rho=1.2, u1=7e-6, noise=0.03, seed=1):
     """Clutch-in coasts integrated from textbook Eq. 4.12 over a hilly road, no rpm channel."""
@@ -404,6 +430,22 @@ def test_real_fuji_lap_identified_file_beats_the_hand_made_one(tmp_path, capsys,
         print(f"other lap 2:00.433: identified {metrics['identified, other lap']['lap_time_error_pct']:+.3f} %, "
               f"with the envelope's mu {envelope_mu:.3f}: {envelope_error:+.3f} %")
     assert abs(metrics["identified, other lap"]["lap_time_error_pct"]) < abs(envelope_error)
+    # the car brakes at 1.0 g and corners at 1.3-1.5 g: the file carries the friction ellipse, and
+    # it predicts the next lap within 2 % (issue 18), better than the same file on the circle
+    ellipse = identified.effects["friction_ellipse"]
+    assert ellipse["mu_braking"] < identified.friction_coefficient - 0.15
+    assert abs(metrics["identified, other lap"]["lap_time_error_pct"]) < 2.0
+    circle = tmp_path / "circle.toml"
+    save_vehicle(identified.with_params(effects={k: v for k, v in identified.effects.items()
+                                                 if k != "friction_ellipse"}), circle)
+    code, _, err = run_cli(["compare", "--log", other_lap, "--vehicle", circle, "--track-from-log",
+                            "--report", tmp_path / "circle.html", "--json", tmp_path / "circle.json"], capsys)
+    assert code == 0, err
+    circle_rmse = json.loads((tmp_path / "circle.json").read_text())["speed_rmse_kmh"]
+    with numbers_shown:
+        print(f"other lap 2:00.433: speed RMSE {metrics['identified, other lap']['speed_rmse_kmh']:.3f} km/h "
+              f"with the ellipse (mu_braking {ellipse['mu_braking']:.3f}), {circle_rmse:.3f} on the circle")
+    assert metrics["identified, other lap"]["speed_rmse_kmh"] < circle_rmse
     assert ident["speed_rmse_kmh"] < hand["speed_rmse_kmh"]
     # what the log can and cannot give on this lap
     assert doc["values"]["overall_ratios"]["source"] == "log" and len(doc["gears"]["clusters"]) == 4

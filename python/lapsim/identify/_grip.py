@@ -30,6 +30,9 @@ APEX_MIN_DROP = 3.0           # m/s: a speed minimum this deep (prominence) is a
 APEX_MIN_LATERAL_G = 0.5      # ... if the car turns there at least this hard
 APEX_MIN_SPACING_S = 3.0      # two apexes at least this far apart in time
 APEX_MIN_COUNT = 3
+BRAKING_ZONE_G = 0.4          # a braking zone: the tyres' smoothed deceleration above this ...
+BRAKING_ZONE_MIN_S = 1.0      # ... for at least this long
+BRAKING_MIN_COUNT = 3
 
 
 # ============================================================================= brakes
@@ -143,6 +146,9 @@ class GripFit:
     apex_mu: float | None = None             # median grip used at the corners' apexes (downforce taken off)
     apex_mu_se: float | None = None
     apexes: pd.DataFrame | None = None       # time, speed, lateral g, grip used per apex
+    braking_mu: float | None = None          # median grip used at the braking zones' peaks (downforce taken off)
+    braking_mu_se: float | None = None
+    braking_zones: pd.DataFrame | None = None  # time, speed, tyre deceleration g, grip used per zone
     notes: list[str] = field(default_factory=list)
 
 
@@ -241,7 +247,39 @@ def fit_grip(s: Samples, *, mass: float, gravity: float, c2: float, c0: float, r
             sides[column] = sides[column] - bias
     fit.sides = sides
     _apex_grip(fit, s, ay_s, mass=mass, gravity=gravity, rho=rho)
+    _braking_grip(fit, s, ax_s, ay_s, mass=mass, gravity=gravity, rho=rho)
     return fit
+
+
+def _braking_grip(fit: GripFit, s: Samples, ax_s: np.ndarray, ay_s: np.ndarray, *, mass: float,
+                  gravity: float, rho: float) -> None:
+    """The grip used in braking: ``sqrt(a_x^2 + a_y^2) m / (m g + 1/2 rho ClA v^2)`` at the peak of
+    each braking zone (tyre deceleration above ``BRAKING_ZONE_G`` for ``BRAKING_ZONE_MIN_S``).
+
+    The braking side's twin of :func:`_apex_grip`: the quasi-steady lap brakes at the limit into
+    every corner, so the ``mu_braking`` that gives the driver's braking distances is what the
+    driver used at each zone's peak, not the most the car gave anywhere. Median over the zones,
+    1-sigma from a seeded bootstrap over zones; the lateral part counts (a driver who trails the
+    brakes into the corner uses the grip in both directions).
+    """
+    decel = np.where(s.valid & np.isfinite(ax_s), -ax_s, np.nan)
+    zones = [(i, j) for i, j in runs(np.nan_to_num(decel) > BRAKING_ZONE_G * G0)
+             if (j - i + 1) * s.dt >= BRAKING_ZONE_MIN_S and s.v[i] > MIN_SPEED]
+    if len(zones) < BRAKING_MIN_COUNT:
+        fit.notes.append(f"only {len(zones)} braking zones (tyre deceleration above {BRAKING_ZONE_G:g} g for "
+                         f"{BRAKING_ZONE_MIN_S:g} s): the grip used in braking is not identified")
+        return
+    peak = np.array([i + int(np.nanargmax(decel[i:j + 1])) for i, j in zones])
+    cla = fit.cl_a_m2 if fit.downforce_indicated else 0.0
+    load = mass * gravity + 0.5 * rho * cla * s.v[peak] ** 2
+    combined = np.hypot(ax_s[peak], np.nan_to_num(ay_s[peak]))
+    used = combined * mass / load
+    fit.braking_mu = float(np.median(used))
+    rng = np.random.default_rng(SEED)
+    boot = np.median(used[rng.integers(0, used.size, size=(BOOTSTRAP, used.size))], axis=1)
+    fit.braking_mu_se = float(np.std(boot))
+    fit.braking_zones = pd.DataFrame({"time_s": s.t[peak], "speed_kmh": 3.6 * s.v[peak],
+                                      "deceleration_g": decel[peak] / G0, "grip_used": used})
 
 
 def _apex_grip(fit: GripFit, s: Samples, ay_s: np.ndarray, *, mass: float, gravity: float, rho: float) -> None:

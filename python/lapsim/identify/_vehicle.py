@@ -54,7 +54,10 @@ altitude smoothed over 100 m of distance (zero without an altitude channel).
   corner apexes (speed minima turning at >= 0.5 g) of ``|a_y| m / (m g + 1/2 rho ClA v^2)``;
   the envelope (the most the car gave anywhere) is reported beside it as ``friction_envelope``.
   A beginner on new slicks corners well under the envelope at most apexes, and a file with the
-  envelope's mu laps several per cent too fast.
+  envelope's mu laps several per cent too fast.  The braking side's twin: the median over the
+  braking zones (tyre deceleration above 0.4 g for 1 s) of the combined grip used at each
+  zone's peak; when it is more than 2 sigma below the cornering mu it is written as the
+  ``friction_ellipse`` effect's ``mu_braking`` (traction mu = the cornering mu, exponent 2).
 * **Brakes**: peak deceleration; ``max_brake_force`` is the largest tyre braking force of the
   log (the car was never braked harder: a lower bound of the brake system), unless the base's
   is smaller.
@@ -213,6 +216,8 @@ class Identification:
             "by_side": gr.sides.to_dict(orient="records") if gr.sides is not None else [],
             "apex_mu": gr.apex_mu, "apex_mu_se": gr.apex_mu_se,
             "apexes": gr.apexes.to_dict(orient="records") if gr.apexes is not None else [],
+            "braking_mu": gr.braking_mu, "braking_mu_se": gr.braking_mu_se,
+            "braking_zones": gr.braking_zones.to_dict(orient="records") if gr.braking_zones is not None else [],
         }
         out["drag_estimates"] = self.drag_estimates
         return _plain(out)
@@ -574,16 +579,42 @@ def _identify_grip(d: _Draft, grip: GripFit) -> None:
         changes["friction_coefficient"] = mu
         values["friction_coefficient"] = Estimate(mu, "log", mu_se, "", note)
         notes.extend(grip.notes)
+        effects = {k: dict(v) for k, v in base.effects.items()}
         if grip.downforce_indicated:
-            effects = {k: dict(v) for k, v in base.effects.items()}
             effects["downforce"] = {"cl_a_m2": grip.cl_a_m2}
             changes["effects"] = effects
             values["downforce.cl_a_m2"] = Estimate(grip.cl_a_m2, "log", None, "m^2",
                                                    "from the rise of the grip envelope with v^2 (written as the "
                                                    "downforce effect)")
+        _identify_braking_grip(d, grip, mu, mu_se, effects)
     else:
         missing["friction_coefficient"] = grip.reason
         keep("friction_coefficient", base.friction_coefficient)
+
+
+def _identify_braking_grip(d: _Draft, grip: GripFit, mu: float, mu_se: float | None, effects: dict) -> None:
+    """A braking grip clearly below the cornering grip is written as the ``friction_ellipse`` effect.
+
+    Clearly: the two medians more than twice their combined 1-sigma apart. The traction side
+    keeps the lateral mu (the neutral value): on the throttle the log shows the engine's limit
+    more than the tyres', and the ellipse's exponent keeps 2, which the envelope's quantiles do
+    not resolve.
+    """
+    if grip.braking_mu is None:
+        return
+    sigma = math.hypot(grip.braking_mu_se or 0.0, mu_se or 0.0)
+    zones = len(grip.braking_zones)
+    if mu - grip.braking_mu <= 2.0 * sigma:
+        d.notes.append(f"grip used in braking {grip.braking_mu:.3f} +- {grip.braking_mu_se:.3f} (median over {zones} "
+                       f"braking zones) is within 2 sigma of the cornering grip {mu:.3f}: the friction circle is kept")
+        return
+    effects["friction_ellipse"] = {"mu_braking": grip.braking_mu, "mu_traction": mu, "exponent": 2.0}
+    d.changes["effects"] = effects
+    d.values["friction_ellipse.mu_braking"] = Estimate(
+        grip.braking_mu, "log", grip.braking_mu_se, "",
+        f"median grip used at the peak of {zones} braking zones (combined acceleration over the load), "
+        f"below the cornering grip {mu:.3f}: written as the friction_ellipse effect (traction mu = the "
+        "cornering mu, exponent 2)")
 
 
 def _identify_brakes(d: _Draft, brakes: BrakeFit, mass: float) -> None:
