@@ -185,3 +185,15 @@ def test_batch_over_ellipse_parameters_equals_single_laps():
     # less braking grip, a slower lap
     low = qss_batch(track, car, {"friction_ellipse.mu_braking": [0.8, 1.2]}).lap_time
     assert low[0] > low[1]
+
+
+def test_a_driver_using_less_grip_uses_less_in_every_direction():
+    """synth's lap-to-lap grip use scales the ellipse's braking and traction mu with the lateral one."""
+    from lapsim.model import EXAMPLE_VEHICLE, load_vehicle, with_grip_scaled
+
+    car = load_vehicle(EXAMPLE_VEHICLE)
+    ellipse = car.with_params(effects={"friction_ellipse": {"mu_braking": 0.9, "mu_traction": 1.1, "exponent": 1.7}})
+    scaled = grip_coefficients(with_grip_scaled(ellipse, 0.95))
+    assert scaled == pytest.approx((0.95 * car.friction_coefficient, 0.95 * 0.9, 0.95 * 1.1, 1.7))
+    plain = with_grip_scaled(car, 0.95)
+    assert plain.effects == {} and plain.friction_coefficient == pytest.approx(0.95 * car.friction_coefficient)

@@ -149,7 +149,7 @@ def synthesize(track, vehicle, *, laps: int = 3, seed: int = 0, sensors: SensorM
                sample_rate_hz: float = 20.0, accel_rate_hz: float = 25.0, fmu=None) -> SyntheticSession:
     """Drive ``laps`` flying laps of ``track`` with ``vehicle`` and sample them like a logger."""
     from lapsim.solvers.fmu import drive_lap
-    from lapsim.model import latlon_from_tangent_plane
+    from lapsim.model import latlon_from_tangent_plane, with_grip_scaled
 
     if not (isinstance(laps, int) and laps >= 1):
         raise LapsimError(f"laps must be a whole number >= 1 (got {laps!r})")
@@ -164,7 +164,7 @@ def synthesize(track, vehicle, *, laps: int = 3, seed: int = 0, sensors: SensorM
     pieces, lap_times, grip_use, v0, offset = [], [], [], None, 0.0
     for _ in range(laps):
         use = float(rng.uniform(*sensors.grip_use))
-        driver_view = vehicle.with_params(friction_coefficient=vehicle.friction_coefficient * use)
+        driver_view = with_grip_scaled(vehicle, use)
         # The car's real grip is not in the FMU (a point mass has no tyre model): a driver who
         # uses less grip plans with less, and that is what the log shows.
         result = drive_lap(track, driver_view, fmu, v0=v0)

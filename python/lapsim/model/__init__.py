@@ -20,7 +20,7 @@ from ._vehicle import (
     vehicle_from_dict,
     vehicle_to_dict,
 )
-from ._grip import GripCoefficients, grip_coefficients, longitudinal_grip
+from ._grip import GripCoefficients, grip_coefficients, longitudinal_grip, with_grip_scaled
 from ._powertrain import (
     LIMITER_BAND_PARAMETER,
     GearRule,
@@ -46,6 +46,7 @@ __all__ = [
     "GripCoefficients",
     "grip_coefficients",
     "longitudinal_grip",
+    "with_grip_scaled",
 
     "LIMITER_BAND_PARAMETER",
     "GearRule",

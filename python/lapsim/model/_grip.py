@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["GripCoefficients", "grip_coefficients", "longitudinal_grip"]
+__all__ = ["GripCoefficients", "grip_coefficients", "longitudinal_grip", "with_grip_scaled"]
 
 
 class GripCoefficients(NamedTuple):
@@ -47,6 +47,17 @@ def grip_coefficients(vehicle) -> GripCoefficients:
         return GripCoefficients(mu, mu, mu, 2.0)
     return GripCoefficients(mu, float(ellipse.get("mu_braking", mu)), float(ellipse.get("mu_traction", mu)),
                             float(ellipse.get("exponent", 2.0)))
+
+
+def with_grip_scaled(vehicle, factor: float):
+    """``vehicle`` with every friction coefficient (lateral, and the ellipse's braking and traction
+    mu when it is on) times ``factor``: a driver who uses that fraction of the grip."""
+    grip = grip_coefficients(vehicle)
+    changes = {"friction_coefficient": grip.lateral * factor}
+    if "friction_ellipse" in (getattr(vehicle, "effects", {}) or {}):
+        changes["friction_ellipse.mu_braking"] = grip.braking * factor
+        changes["friction_ellipse.mu_traction"] = grip.traction * factor
+    return vehicle.with_params(**changes)
 
 
 def longitudinal_grip(normal_load, lateral_force, mu, mu_longitudinal=None, exponent=2.0):
