@@ -509,6 +509,7 @@ def test_progress_bar_shows_while_the_workers_run(monkeypatch):
 def test_python_warnings_are_numbered_one_line_warnings(capsys, work, monkeypatch):
     import warnings
 
+    import lapsim.cli._lap as lap_command
     import lapsim.cli._main as cli
 
     def noisy(args):
@@ -516,7 +517,7 @@ def test_python_warnings_are_numbered_one_line_warnings(capsys, work, monkeypatc
         warnings.warn("something odd\nover two lines", RuntimeWarning)
         return 0
 
-    monkeypatch.setattr(cli, "_cmd_lap", noisy)
+    monkeypatch.setattr(lap_command, "run", noisy)
     code, out, err = run(capsys, "lap", "--track", "circuit.csv", "--vehicle", "car.toml")
     assert code == 0
     assert err.splitlines() == ["lapsim lap: warning 1: first",
