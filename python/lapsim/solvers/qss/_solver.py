@@ -407,6 +407,19 @@ def _force_table_per_gear(gears: tuple, w_tab: tuple, t_tab: tuple, rev_max: flo
 # --------------------------------------------------------------------------- set-up
 
 
+def _picker(values: dict, idx: np.ndarray | None):
+    """``val(key)``: the values of ``key`` for the samples ``idx`` (all when None), as a float
+    when they are all equal (the kernels then take the uniform-batch path)."""
+
+    def val(key):
+        a = values[key] if idx is None else values[key][idx]
+        if a.size and np.all(a == a[0]):
+            return float(a[0])
+        return a
+
+    return val
+
+
 class _Setup:
     """Everything the kernels need for one set of samples (floats where the batch is uniform)."""
 
@@ -419,14 +432,16 @@ class _Setup:
         self.ds = tr["ds"]
         self.closed = tr["closed"]
         self.absk = np.abs(tr["kappa"])
-
-        def val(key):
-            a = values[key] if idx is None else values[key][idx]
-            if a.size and np.all(a == a[0]):
-                return float(a[0])
-            return a
-
+        val = _picker(values, idx)
         self.size = int(values["mass"].size if idx is None else idx.size)
+        self._set_forces(val, on)
+        ifr = self._set_engine(val, values, idx, vehicle, on)
+        self._set_track_effects(val, tr, on)
+        self._set_drive_effects(val, vehicle, on, ifr)
+
+    def _set_forces(self, val, on: set) -> None:
+        """Mass, grip, rolling resistance, drag, downforce, cornering drag, brakes and the friction
+        ellipse's mu: the coefficients of the forces at the tyres."""
         m = val("mass")
         g = val("gravity")
         self.m = m
@@ -456,6 +471,10 @@ class _Setup:
         else:
             self.mu_b = self.mu_t = self.mu
             self.ell_n = 2.0
+
+    def _set_engine(self, val, values: dict, idx, vehicle, on: set):
+        """The engine force: its per-sample scale, the full-load force table(s) and the top-speed
+        bound ``q_cap``.  Returns ``i_f / R``."""
         eta = val("driveline_efficiency")
         radius = val("wheel_radius")
         i_f = val("final_drive_ratio")
@@ -500,7 +519,10 @@ class _Setup:
             if np.ndim(q_cap) == 0:
                 q_cap = float(q_cap)
         self.q_cap = q_cap
+        return ifr
 
+    def _set_track_effects(self, val, tr, on: set) -> None:
+        """The effects that come with the track: grade and wind (heading)."""
         # Grade.
         self.grade_on = False
         if "grade" in on:
@@ -529,6 +551,10 @@ class _Setup:
                 h = _heading_of(tr)
                 self.ch = np.cos(h)
                 self.sh = np.sin(h)
+
+    def _set_drive_effects(self, val, vehicle, on: set, ifr) -> None:
+        """The effects on the driven car: rotating inertia, traction limit and shift time."""
+        m, radius = self.m, self.radius
         # Rotating inertia: m_eff = A + B i_g^2.
         self.rot = False
         if "rotating_inertia" in on:
