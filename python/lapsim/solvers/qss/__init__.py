@@ -2,7 +2,8 @@
 a batch of parameter sets.
 """
 
-from ._solver import BatchResult, EFFECT_PARAMETERS, FLOAT_FIELDS, LapResult, qss_batch, solve_qss
+from ._params import EFFECT_PARAMETERS, FLOAT_FIELDS
+from ._solver import BatchResult, LapResult, qss_batch, solve_qss
 
 __all__ = [
     "BatchResult",
