@@ -131,3 +131,31 @@ def test_one_geodesy_implementation():
     owners = sorted(p.relative_to(PACKAGE).as_posix() for p in MODULES
                     if "6378137" in p.read_text(encoding="utf-8"))
     assert owners == ["model/_geodesy.py"]
+
+
+MAX_MODULE_LINES = 800
+MAX_FUNCTION_LINES = 120
+
+
+def _functions(node, prefix=""):
+    """(qualified name, first line, length in lines) of every function and method below ``node``."""
+    for child in ast.iter_child_nodes(node):
+        if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            yield prefix + child.name, child.lineno, child.end_lineno - child.lineno + 1
+        scope = isinstance(child, (ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+        yield from _functions(child, f"{prefix}{child.name}." if scope else prefix)
+
+
+def test_modules_and_functions_stay_small():
+    """Issue 10: every module at most 800 lines, every function or method at most 120 (a larger
+    one is split by idea, its code moved unchanged)."""
+    offenders = []
+    for path in MODULES:
+        text = path.read_text(encoding="utf-8")
+        where = path.relative_to(PACKAGE).as_posix()
+        lines = len(text.splitlines())
+        if lines > MAX_MODULE_LINES:
+            offenders.append(f"{where}: module of {lines} lines (at most {MAX_MODULE_LINES})")
+        offenders += [f"{where}:{line} {name}: {length} lines (at most {MAX_FUNCTION_LINES})"
+                      for name, line, length in _functions(ast.parse(text)) if length > MAX_FUNCTION_LINES]
+    assert not offenders, "too large:\n" + "\n".join(offenders)
