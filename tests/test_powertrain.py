@@ -73,6 +73,22 @@ def test_upshift_at_the_limiter_band_when_shift_speed_is_the_rev_limit():
     assert pt.select_gear(c, 0.5 * v_band, 2, may_downshift=True, band=band) == 1
 
 
+def test_a_downshift_needs_the_margin_below_the_lower_gears_upshift_speed():
+    """A car held off throttle just under 1st gear's upshift speed stays in 2nd (no hunting at
+    a hairpin taken at that speed); DOWNSHIFT_MARGIN lower, it goes down. Exact rule and table."""
+    c = car(shift_speed=6500 * RPM)
+    band = 5.0
+    rule = pt.GearRule(c, band)
+    v_up = 6500 * RPM * 0.3 / 12.0                         # 1st gear's upshift road speed
+    assert pt.best_gear(c, 0.99 * v_up, band) == 1         # 1st is the best gear there ...
+    for select in (lambda v, g, d: pt.select_gear(c, v, g, may_downshift=d, band=band), rule.select):
+        inside = (1.0 - 0.5 * pt.DOWNSHIFT_MARGIN) * v_up
+        below = (1.0 - 1.5 * pt.DOWNSHIFT_MARGIN) * v_up
+        assert select(inside, 2, True) == 2                 # ... but inside the margin: stay in 2nd
+        assert select(below, 2, True) == 1                  # below it: down
+        assert select(below, 2, False) == 2                 # on full throttle never down
+
+
 def test_gear_rule_table_agrees_with_the_exact_rule():
     c = car(shift_speed=7000 * RPM)
     rule = pt.GearRule(c, 5.0)

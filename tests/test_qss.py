@@ -16,7 +16,7 @@ from scipy.optimize import brentq
 
 from lapsim.errors import LapsimError
 from lapsim.solvers.qss import BatchResult, LapResult, qss_batch, solve_qss
-from lapsim.model import EXAMPLE_TRACK, Track, load_track
+from lapsim.model import DOWNSHIFT_MARGIN, EXAMPLE_TRACK, Track, load_track
 from lapsim.model import EXAMPLE_VEHICLE, Chassis, Vehicle, load_vehicle
 
 RPM = 2.0 * math.pi / 60.0
@@ -318,6 +318,23 @@ def test_shift_time_coasts_after_each_upshift():
         assert ax[i + coast + 3] > 0.0                # and then it pulls again
     zero = make_car(effects={"shift_time": {"shift_time_s": 0.0}})
     assert solve_qss(straight(1500.0), zero, v_start=5.0).lap_time == pytest.approx(base.lap_time, rel=1e-12)
+
+
+def test_shift_time_downshifts_with_the_powertrain_rules_margin():
+    """A corner held just under 1st gear's upshift speed is taken in 2nd (no shift down and
+    up again: with shift_time each pair would cost a shift); DOWNSHIFT_MARGIN slower, in 1st."""
+    car = make_car(effects={"shift_time": {"shift_time_s": 0.3}})
+    v_up = 7200 * RPM * 0.30 / (3.0 * 4.2)                # 1st gear's upshift road speed
+    for fraction, gear_at_apex in [(1.0 - 0.5 * DOWNSHIFT_MARGIN, 2), (1.0 - 2.0 * DOWNSHIFT_MARGIN, 1)]:
+        radius = (fraction * v_up) ** 2 / (1.2 * car.gravity)
+        track, inside = arc_between_straights(radius)
+        table = solve_qss(track, car, v_start=30.0).table
+        v_apex = table["v"].to_numpy()[inside]
+        # the corner speed sits where intended: under the upshift speed, on the chosen side of the margin
+        assert np.all(v_apex < v_up)
+        assert np.all((v_apex < (1.0 - DOWNSHIFT_MARGIN) * v_up) == (gear_at_apex == 1))
+        # (the engaged gear is recorded one step late: the arc from its second metre)
+        assert set(table["gear"].to_numpy()[inside][1:]) == {gear_at_apex}
 
 
 # --------------------------------------------------------------------------- laps, batches, consistency

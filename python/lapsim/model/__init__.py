@@ -22,6 +22,7 @@ from ._vehicle import (
 )
 from ._grip import GripCoefficients, grip_coefficients, longitudinal_grip, with_grip_scaled
 from ._powertrain import (
+    DOWNSHIFT_MARGIN,
     LIMITER_BAND_PARAMETER,
     GearRule,
     allowed_gears,
@@ -59,6 +60,7 @@ __all__ = [
     "gear_torques",
     "limiter_band",
     "select_gear",
+    "DOWNSHIFT_MARGIN",
     "upshift_speed",
     "wheel_force",
 

@@ -15,7 +15,9 @@ drive the same car:
   first, so the limiter never holds a lower gear); top gear up to the rev limit;
 * gear choice: the allowed gear with the most wheel force (:func:`best_gear`); the driver moves
   up one gear at a time towards it and, as shift hysteresis, goes down only off full throttle
-  (:func:`select_gear`).
+  and only to a gear whose upshift speed is ``DOWNSHIFT_MARGIN`` above the road speed
+  (:func:`select_gear`): a corner taken just under an upshift speed does not make the driver
+  shift down and up again at every wiggle of the line.
 """
 
 from __future__ import annotations
@@ -30,9 +32,15 @@ import numpy as np
 
 from lapsim.errors import FmuError
 
-__all__ = ["GearRule", "LIMITER_BAND_PARAMETER", "limiter_band", "upshift_speed", "gear_torques", "gear_forces",
+__all__ = ["DOWNSHIFT_MARGIN", "GearRule", "LIMITER_BAND_PARAMETER", "limiter_band", "upshift_speed", "gear_torques", "gear_forces",
            "allowed_gears", "full_load_envelope", "full_load_force", "best_gear", "select_gear",
            "wheel_force", "engine_speed_in_gear"]
+
+#: A downshift off full throttle needs the road speed this fraction below the target gear's
+#: upshift speed (3 %: about 2 km/h at a 65 km/h hairpin).  Without it a car held at a corner
+#: speed just under an upshift point shifts down and up at every wiggle of a line measured
+#: by GPS, and with the ``shift_time`` effect every pair costs a shift.
+DOWNSHIFT_MARGIN = 0.03
 
 #: The FMU parameter holding the width of the rev limiter's torque ramp [rad/s].
 LIMITER_BAND_PARAMETER = "rev_limiter_band"
@@ -159,17 +167,22 @@ def select_gear(vehicle, speed: float, gear: int, may_downshift: bool = True, ba
     Up one gear when the engine is at or past the upshift speed (``shift_speed``, or the start
     of the limiter band), or when the next gear gives more wheel force; down straight to the
     best gear, but only when ``may_downshift`` (off full throttle: braking or holding a corner
-    speed), so a coast after an upshift never triggers a downshift (shift hysteresis).
+    speed), so a coast after an upshift never triggers a downshift, and only when the engine
+    in that gear would be ``DOWNSHIFT_MARGIN`` below its upshift speed (shift hysteresis).
     """
     band = limiter_band() if band is None else band
     n = len(vehicle.gear_ratios)
-    w = float(speed) * vehicle.overall_ratios[min(gear, n) - 1] / vehicle.wheel_radius
-    past = w >= float(upshift_speed(vehicle.shift_speed, vehicle.rev_limit, band))
-    return _next_gear(gear, n, best_gear(vehicle, speed, band), past, may_downshift)
+    up = float(upshift_speed(vehicle.shift_speed, vehicle.rev_limit, band))
+    ratios = vehicle.overall_ratios
+    w = float(speed) * ratios[min(gear, n) - 1] / vehicle.wheel_radius
+    target = best_gear(vehicle, speed, band)
+    room = float(speed) * ratios[target - 1] / vehicle.wheel_radius < (1.0 - DOWNSHIFT_MARGIN) * up
+    return _next_gear(gear, n, target, w >= up, may_downshift and room)
 
 
 def _next_gear(gear: int, n: int, target: int, past_upshift: bool, may_downshift: bool) -> int:
-    """The shift decision of :func:`select_gear`, given the best gear and the upshift test."""
+    """The shift decision of :func:`select_gear`, given the best gear, the upshift test and
+    whether a downshift is allowed (off full throttle, with the hysteresis margin)."""
     if gear < n and (target > gear or past_upshift):
         return gear + 1
     if target < gear and may_downshift:
@@ -199,6 +212,7 @@ class GearRule:
         self._force = force.T.tolist()                                       # [gear][node]
         up = float(upshift_speed(vehicle.shift_speed, vehicle.rev_limit, band))
         self.upshift_road_speed = (up / ratios).tolist()                    # m/s, per gear (below top)
+        self._downshift_below = ((1.0 - DOWNSHIFT_MARGIN) * up / ratios).tolist()  # a downshift into g
         caps = up / ratios
         caps[-1] = vehicle.rev_limit / ratios[-1]
         self._cap = (caps * (1.0 + 1e-12)).tolist()
@@ -225,4 +239,6 @@ class GearRule:
     def select(self, speed: float, gear: int, may_downshift: bool = True) -> int:
         """:func:`select_gear` from the table."""
         past = gear < self.n and speed >= self.upshift_road_speed[gear - 1]
-        return _next_gear(gear, self.n, self.best(speed), past, may_downshift)
+        target = self.best(speed)
+        room = target == self.n or speed < self._downshift_below[target - 1]
+        return _next_gear(gear, self.n, target, past, may_downshift and room)

@@ -39,8 +39,8 @@ MAX_LAPS = 12           # closed-lap passes stop when periodic, at the latest af
 
 # columns of the per-sample parameter matrix P
 (M, MU, U0, U1, CD, CZ, INV_CA, FBMAX, FSCALE, XSCALE, OFFSET, QCAP, MG, MA, MB, TL_SIGN, TL_FRAC,
- TL_HL, SHIFT_T, GSCALE, WC, WS, REV2_TOP, CAP2_LOW, IFR2, MU_B, MU_T, ELL_N) = range(28)
-N_PARAMS = 28
+ TL_HL, SHIFT_T, GSCALE, WC, WS, REV2_TOP, CAP2_LOW, IFR2, MU_B, MU_T, ELL_N, DOWN2) = range(29)
+N_PARAMS = 29
 
 # flags
 (F_GRADE, F_WIND, F_DOWN, F_CDRAG, F_ROT, F_TL, F_SHIFT, F_PER_GEAR, F_NEWTON, F_ELLIPSE) = range(10)
@@ -311,7 +311,9 @@ def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, 
 
     ``state`` = (engaged gear, coast distance left, last step clipped) for shift_time: at an
     upshift the engine force is off over the next ``v t_s`` metres, and the engaged gear only
-    goes down where the envelope holds the car (a coast through a shift does not hunt).
+    goes down where the envelope holds the car (a coast through a shift does not hunt) and
+    with the powertrain rule's downshift margin (a corner held just under an upshift speed
+    does not hunt either).
     Returns (met the stored lap, state).
     """
     gprev, rem, clipped = state
@@ -338,7 +340,9 @@ def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, 
             if gi > gprev:
                 rem = math.sqrt(q) * st
                 gprev = gi
-            elif clipped:
+            elif clipped and gi < gprev and q * p[IFR2] * gr2[gi] < p[DOWN2]:
+                # down only with the powertrain rule's hysteresis: the engine in the lower gear
+                # DOWNSHIFT_MARGIN under its upshift speed (DOWN2 is that engine speed squared)
                 gprev = gi
             cf = min(rem * inv_ds, 1.0)
             rem = max(rem - ds, 0.0)

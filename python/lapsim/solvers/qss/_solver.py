@@ -101,7 +101,7 @@ import pandas as pd
 
 from . import _kernel
 from ._params import _resolve  # per-sample values, validated
-from lapsim.model import gear_torques, limiter_band, upshift_speed  # the powertrain rule
+from lapsim.model import DOWNSHIFT_MARGIN, gear_torques, limiter_band, upshift_speed  # the powertrain rule
 from lapsim.model import longitudinal_grip  # the grip rule (the kernel has its numba copy)
 from lapsim.errors import LapsimError, TrackError
 
@@ -377,7 +377,7 @@ class _Setup:
             self.H, self.HS, hdxi = _force_table_per_gear(*key, float(revs.max()))
             self.xscale = ifr * ifr / hdxi
             self.rev_all = rev_all
-            self.ifr = ifr
+        self.ifr = ifr
         self.rev = val("rev_limit")
         # Top-speed bound: the rev limit in top gear (and lift-off, if the car has lift).
         q_cap = (self.rev / (gears[-1] * ifr)) ** 2
@@ -609,6 +609,10 @@ def _kernel_inputs(su: _Setup) -> tuple:
         put(k.TL_HL, su.tl_hl)
     if su.shift:
         put(k.SHIFT_T, su.shift_t)
+        # the powertrain rule's downshift hysteresis, as an engine speed squared
+        put(k.IFR2, su.ifr * su.ifr)
+        rev = su.rev_all if su.per_gear else su.rev
+        put(k.DOWN2, ((1.0 - DOWNSHIFT_MARGIN) * upshift_speed(float(su.vehicle.shift_speed), rev, su.band)) ** 2)
     grade = empty
     if su.grade_on:
         put(k.GSCALE, su.scale)
