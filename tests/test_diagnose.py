@@ -15,12 +15,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.integrate import cumulative_simpson
 
 from lapsim.cli import main
 from lapsim.calibrate import diagnose, track_with_log_elevation
-from lapsim.logs import read_log, split_laps
-from lapsim.analysis import synthesize, write_synthetic_log
-from lapsim.model import track_from_segments
+from lapsim.logs import read_log, split_laps, track_from_log
+from lapsim.analysis import SensorModel, synthesize, write_synthetic_log
+from lapsim.model import Track, track_from_segments
 from lapsim.model import EXAMPLE_VEHICLE, load_vehicle, save_vehicle
 
 RNG_SEED = 20261213
@@ -37,6 +38,53 @@ def diagnosis_circuit():
         lengths += [straight, math.pi * r / 2]
         radius += [None, r]
     return track_from_segments(types, lengths, radius, name="diagnosis test circuit")
+
+
+def diagnosis_circuit_driven(ds=1.0):
+    """The diagnosis circuit as a car can drive it: the same four 90-degree corners (radii 28,
+    130, 55 and 220 m), entered and left on clothoids (0.4 R long), and x, y integrated from
+    that curvature, so that the GPS of a synthetic log traces the path the car drove.
+
+    (:func:`diagnosis_circuit` is the paper's rolling-mean track: its x, y are the sharp arcs,
+    which no car follows; a circuit built from its GPS is not the one it was driven on.)
+    """
+    radii, clothoid = [28.0, 130.0, 55.0, 220.0], 0.4
+    width, height = 1300.0, 520.0
+
+    def corner(radius):
+        c = clothoid * radius
+        return [(c, 0.0, 1.0 / radius), (math.pi / 2 * radius - c, 1.0 / radius, 1.0 / radius),
+                (c, 1.0 / radius, 0.0)]
+
+    def pieces(l3, l4):
+        out = []
+        for straight, r in zip([width - 500.0, height - 200.0, l3, l4], radii):
+            out += [(straight, 0.0, 0.0)] + corner(r)
+        return out
+
+    def geometry(parts, step):
+        lengths = np.array([p[0] for p in parts])
+        starts = np.concatenate([[0.0], np.cumsum(lengths)])
+        n = int(round(starts[-1] / step))
+        s = np.linspace(0.0, starts[-1], n + 1)
+        k = np.zeros_like(s)
+        for (length, k0, k1), a in zip(parts, starts[:-1]):
+            inside = (s >= a) & (s < a + length)
+            k[inside] = k0 + (k1 - k0) * (s[inside] - a) / length
+        heading = cumulative_simpson(k, x=s, initial=0.0)
+        return s, k, cumulative_simpson(np.cos(heading), x=s, initial=0.0), \
+            cumulative_simpson(np.sin(heading), x=s, initial=0.0)
+
+    # the last two straights close the loop: the end point is linear in them (along -x and -y)
+    _, _, x0, y0 = geometry(pieces(0.0, 0.0), 0.01)
+    l3, l4 = x0[-1], y0[-1]
+    assert l3 > 100 and l4 > 100
+    s, k, x, y = geometry(pieces(l3, l4), 0.01)
+    assert math.hypot(x[-1], y[-1]) < 1e-3
+    n = int(round(s[-1] / ds))
+    grid = np.arange(n) * (s[-1] / n)
+    return Track("diagnosis test circuit, driven", grid, np.interp(grid, s, k), x=np.interp(grid, s, x),
+                 y=np.interp(grid, s, y), closed=True)
 
 
 def hilly(track, amplitude_m):
@@ -82,30 +130,36 @@ def base_car():
     return load_vehicle(EXAMPLE_VEHICLE)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("effect", list(CASES))
-def test_hidden_effect_is_found(effect, base_car, tmp_path):
+def hide_and_diagnose(effect, base_car, tmp_path, sensors=None):
+    """Hide ``effect`` in three synthetic laps and diagnose them with the plain car.
+
+    With ``sensors`` (a logger's noise model) the car drives :func:`diagnosis_circuit_driven`
+    and the diagnosis builds the circuit from the log, as ``--track-from-log`` does; without, the
+    diagnosis knows the circuit's layout but not its elevation, which comes from the log.
+    """
     hidden, seed = draw(effect)
-    circuit = diagnosis_circuit()
+    circuit = diagnosis_circuit_driven() if sensors else diagnosis_circuit()
     car = powerful(base_car) if effect == "traction_limit" else base_car
     driven_on = circuit
     if effect == "grade":
         driven_on = hilly(circuit, hidden.pop("_amplitude_m"))
     truth = car.with_params(effects={effect: hidden}) if hidden else car
-    session = synthesize(driven_on, truth, laps=3, seed=seed)
+    session = synthesize(driven_on, truth, laps=3, seed=seed, **({"sensors": sensors} if sensors else {}))
     log_path = write_synthetic_log(tmp_path / f"{effect}.csv", session)
     laps = split_laps(read_log(log_path))
     assert len(laps) == 3
-
-    # The diagnosis knows the circuit's layout but not its elevation: that comes from the log.
-    track = track_with_log_elevation(circuit, min(laps, key=lambda lap: lap.lap_time))
+    fastest = min(laps, key=lambda lap: lap.lap_time)
+    track = track_from_log(fastest, ds=1.0) if sensors else track_with_log_elevation(circuit, fastest)
     result = diagnose(track, car, laps, variant_fmu=tmp_path / "variant.fmu")
     summary = result.to_json()
     print(f"\n{effect}: hidden {hidden} seed {seed} -> cause {summary['cause']} value {summary['value']} "
           f"+- {summary['uncertainty']}, FMU RMSE {summary['rmse_before_kmh']:.3f} -> {summary['rmse_after_kmh']:.3f} "
           f"km/h, lap time error {summary['lap_time_error_before_pct']:+.3f} -> "
           f"{summary['lap_time_error_after_pct']:+.3f} %, noise floor {summary['noise_floor_kmh']:.3f}")
+    return hidden, result, summary
 
+
+def check_named(effect, hidden, result, summary):
     if effect == "none":
         assert summary["cause"] == "none"
         return
@@ -117,6 +171,28 @@ def test_hidden_effect_is_found(effect, base_car, tmp_path):
     gain = 1.0 - summary["rmse_after_kmh"] / summary["rmse_before_kmh"]
     assert gain >= 0.5
     assert result.variant_fmu is not None and result.variant_fmu.is_file()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("effect", list(CASES))
+def test_hidden_effect_is_found(effect, base_car, tmp_path):
+    check_named(effect, *hide_and_diagnose(effect, base_car, tmp_path))
+
+
+# Not met yet: the circuit from the noisy log (lap time within 0.13 % of the true one) leaves a
+# held-out residual after cornering_drag (found within 0.2 %) that downforce 0.27 m^2 cuts by
+# 10.6 % against the 10 % threshold. The lap-to-lap noise floor cannot see a circuit error
+# common to every lap; the diagnosis does not yet know how uncertain a logged circuit is.
+GPS_NOT_MET = {"cornering_drag": "a second effect (downforce) fits the logged circuit's error: gain 0.106 vs 0.10"}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("effect", [pytest.param(e, marks=pytest.mark.xfail(reason=GPS_NOT_MET[e], strict=True))
+                                    if e in GPS_NOT_MET else e for e in CASES])
+def test_hidden_effect_is_found_through_1_m_of_gps_noise(effect, base_car, tmp_path):
+    """Issue 17: the same causes when the logger's GPS has 1.0 m of white noise per axis (20 Hz)
+    and the circuit, elevation included, comes from that log."""
+    check_named(effect, *hide_and_diagnose(effect, base_car, tmp_path, SensorModel(gps_white_m=1.0)))
 
 
 # Pairs hidden together: both must be named (in either order), each value within 25 % and the
