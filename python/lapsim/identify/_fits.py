@@ -218,11 +218,17 @@ class LongitudinalFit:
     notes: list[str] = field(default_factory=list)
 
 
+#: a gear change disturbs the drive for about 0.2 s (torque cut, clutch, driveline): full-load
+#: samples keep this far from one (at 0.15 s, a 1st-gear exit at 55 % of full-load acceleration
+#: 0.2 s after a downshift read the lowest torque node of a formula car 5 % low)
+SHIFT_CLEAR_S = 0.25
+
+
 def wot_mask(s: Samples, gears: GearFit) -> tuple[np.ndarray, str]:
     """Full-load samples in a gear: throttle at its full level (+-0.1 s), else accelerating between shifts."""
     ingear = (gears.gear >= 0) & s.valid & (s.v > MIN_SPEED)
-    # away from gear changes: the same gear 0.15 s either side
-    k = max(1, int(round(0.15 / s.dt)))
+    # away from gear changes: the same gear SHIFT_CLEAR_S either side
+    k = max(1, int(round(SHIFT_CLEAR_S / s.dt)))
     same = ingear.copy()
     g = gears.gear
     for j in range(1, k + 1):
@@ -397,7 +403,7 @@ def coast_mask(s: Samples, gears: GearFit | None) -> np.ndarray:
         moving[1:-1] = np.abs(x[2:] - x[:-2]) > GEAR_STABLE
         m &= ~moving
     # drop the first and last 0.15 s of each phase: the pedals are moving there
-    k = max(1, int(round(0.15 / s.dt)))
+    k = max(1, int(round(0.25 / s.dt)))
     out = np.zeros(s.n, bool)
     for a, b in runs(m):
         if b - a + 1 > 2 * k:

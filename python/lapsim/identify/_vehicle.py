@@ -21,7 +21,7 @@ altitude smoothed over 100 m of distance (zero without an altitude channel).
   unmatched base gears are kept.  Shift points: the engine speed just before each change to
   the next higher gear under power; ``shift_rpm`` is their median.
 * **Full-load torque.**  Full-throttle samples in a gear (throttle >= 98 % of its full level
-  for +-0.1 s, the same gear +-0.15 s): the force balance
+  for +-0.1 s, the same gear +-0.25 s): the force balance
   ``m (a + g sin theta) = eta T(w) w / v - c2 v^2 - c0 m g`` (``i / R = w / v``, so the
   rolling radius cancels) is a linear least-squares problem in the torque at 3-12 rpm nodes
   (piecewise linear, a light second-difference penalty), ``c2`` and ``c0``; gear diversity
