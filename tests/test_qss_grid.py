@@ -1,7 +1,9 @@
 """Grid convergence of the QSS lap time (the scheme is second order in ds).
 
 The bundled circuit and the real Fuji circuit (track from the AiM log), solved at 0.5 m and at
-coarser grids: the lap time must not move by more than 0.1 %.
+coarser grids: the lap time must not move by more than 0.1 %.  A coarse grid is cut from a fine
+one and keeps the curvature in the middle of its steps (``Track.curvature_mid``), which the
+midpoint stages need: without it a 5 m grid moved the bundled lap by 0.21 % and Fuji's by 0.11 %.
 """
 
 from pathlib import Path
@@ -43,9 +45,6 @@ def test_fuji_circuit_converges_from_half_a_metre_to_two_metres():
     assert change(fuji, 2.0) <= 0.001
 
 
-@pytest.mark.xfail(strict=True, reason="not met yet: next to an apex the grip left for braking or traction "
-                                       "rises like a square root and a 5 m step misses it (bundled circuit "
-                                       "0.26 %, Fuji 0.10 %)")
 def test_lap_time_moves_at_most_a_tenth_of_a_percent_from_half_a_metre_to_five_metres():
     assert change(bundled, 5.0) <= 0.001
     if FUJI.exists():

@@ -369,6 +369,29 @@ def test_track_grid_properties_and_resampling():
     assert ramp.resampled(2.5).s[-1] == 10.0
 
 
+def test_a_coarse_grid_keeps_the_curvature_in_the_middle_of_its_steps():
+    # a corner whose curvature bends within a 5 m step (a Gaussian bump of 4 m width); its
+    # exact values at the new step middles are the reference, not a mean of two points
+    def bump(s):
+        return 0.03 * np.exp(-(((s - 500.0 + 40.0 * np.sin(s / 90.0)) / 4.0) ** 2))
+
+    s = np.arange(20_000) * 0.05
+    fine = Track("bump", s, bump(s))
+    coarse = fine.resampled(5.0)
+    mid = coarse.s + 0.5 * coarse.ds
+    np.testing.assert_allclose(coarse.curvature_mid, bump(mid), atol=2e-5)
+    assert np.max(np.abs(0.5 * (coarse.curvature + np.roll(coarse.curvature, -1)) - bump(mid))) > 3e-3
+    # cut again: still from what the fine track knew (its points and its middles)
+    twice = coarse.resampled(10.0)
+    np.testing.assert_allclose(twice.curvature_mid, bump(twice.s + 5.0), atol=1e-3)
+    # a track built on its own grid: the mean of the two points; an open one ends on its last
+    plain = Track("plain", np.arange(5.0), [0.0, 1.0, 3.0, 1.0, 0.0], closed=False)
+    np.testing.assert_array_equal(plain.midpoint_curvature(), [0.5, 2.0, 2.0, 0.5, 0.0])
+    assert plain.resampled(2.0).curvature_mid[-1] == 0.0
+    with pytest.raises(TrackError, match="curvature_mid has 2 points"):
+        Track("x", [0.0, 1.0, 2.0], [0, 0, 0], curvature_mid=[0, 0])
+
+
 def test_track_rejects_bad_grids():
     with pytest.raises(TrackError, match="uniform grid"):
         Track("x", [0.0, 1.0, 3.0], [0, 0, 0])

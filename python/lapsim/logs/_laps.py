@@ -363,6 +363,11 @@ def _make_lap(log: "Log", number: int, ta: float, tb: float) -> Lap:
 
 
 # ----------------------------------------------------------------------------- distance grid
+#: circuits from a log are built on at most this step (the default grid, so that its figures
+#: stay as they were), and a coarser grid is cut from that
+FINE_STEP_M = 1.0
+
+
 def _check_ds(ds, name: str) -> float:
     try:
         ds = float(ds)
@@ -451,6 +456,17 @@ def track_from_log(lap: Lap, ds: float = 1.0, *, name: str | None = None,
     session = _Session(list(laps)) if laps is not None else (lap.session or _Session([lap]))
     if not any(other is lap for other in session.laps):
         session = _Session(session.laps + [lap])
+    # A coarse grid is cut from a fine circuit, which keeps the curvature in the middle of its
+    # steps: the QSS midpoint stages need it (Fuji lap at 5 m: -0.11 % -> -0.004 % from 0.5 m)
+    if ds > FINE_STEP_M:
+        return _track_on_grid(lap, FINE_STEP_M, track_name, smoothing_m, gps_smoothing_m, session).resampled(ds)
+    return _track_on_grid(lap, ds, track_name, smoothing_m, gps_smoothing_m, session)
+
+
+def _track_on_grid(lap: Lap, ds: float, track_name: str, smoothing_m: float, gps_smoothing_m: float | None,
+                   session: _Session) -> "Track":
+    """:func:`track_from_log` on a grid of step ``ds``."""
+    src = _name(lap.source)
     if session.gps_laps():
         return _track_from_gps(session, lap, ds, track_name, gps_smoothing_m)
     data = lap.data

@@ -40,6 +40,11 @@ class Track:
     x: np.ndarray | None = None
     y: np.ndarray | None = None
     closed: bool = True
+    # Curvature in the middle of each step s_i -> s_i + ds, where the geometry there is known
+    # (a track resampled from a finer one). The QSS midpoint stages use it: on a coarse grid
+    # the mean of two points misses where a corner's curvature bends (bundled circuit at 5 m:
+    # 0.0308 1/m for 0.0352 at a hairpin exit). None: the mean of the two points.
+    curvature_mid: np.ndarray | None = None
 
     def __post_init__(self):
         s = _frozen_array(self.s, "s", self.name)
@@ -50,7 +55,7 @@ class Track:
         if s[0] != 0 or not ds > 0 or not np.allclose(step, ds, rtol=1e-6, atol=1e-9):
             raise TrackError(f"track {self.name!r}: s must be a uniform grid starting at 0")
         object.__setattr__(self, "s", s)
-        for field in ("curvature", "elevation", "x", "y"):
+        for field in ("curvature", "elevation", "x", "y", "curvature_mid"):
             value = getattr(self, field)
             if value is None:
                 if field == "curvature":
@@ -90,8 +95,29 @@ class Track:
         def resample(values):
             return None if values is None else np.interp(s_new, self.s, values, period=period)
 
+        # the curvature in the middle of the new steps, from everything this track knows
+        # (its points and its own step middles), so that a coarse grid keeps a corner's shape
+        s_known, k_known = self.s, self.curvature
+        if self.curvature_mid is not None:
+            s_known = np.column_stack([self.s, self.s + 0.5 * self.ds]).ravel()
+            k_known = np.column_stack([self.curvature, self.curvature_mid]).ravel()
+            if not self.closed:
+                s_known, k_known = s_known[:-1], k_known[:-1]
+        s_mid = s_new + 0.5 * (s_new[1] - s_new[0])
+        k_mid = np.interp(s_mid, s_known, k_known, period=period)
+        if not self.closed:
+            k_mid[-1] = self.curvature[-1]      # no step after the last point
         return Track(self.name, s_new, resample(self.curvature), resample(self.elevation),
-                     resample(self.x), resample(self.y), self.closed)
+                     resample(self.x), resample(self.y), self.closed, k_mid)
+
+    def midpoint_curvature(self) -> np.ndarray:
+        """Curvature in the middle of each step (the last point's own on an open track)."""
+        if self.curvature_mid is not None:
+            return self.curvature_mid
+        nxt = np.roll(self.curvature, -1)
+        if not self.closed:
+            nxt[-1] = self.curvature[-1]
+        return 0.5 * (self.curvature + nxt)
 
     def grade(self) -> np.ndarray:
         """d(elevation)/ds [-] (tan of the slope); zeros without elevation."""

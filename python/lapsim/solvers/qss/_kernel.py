@@ -394,7 +394,7 @@ def _halves(x, closed):
 
 
 @njit(cache=True)
-def lap(p, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2, V, GP):
+def lap(p, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2, V, GP):
     """One lap of the sample with parameters ``p``: fills V (q at every point) and GP (engaged
     gear index, with shift_time), returns the lap time."""
     n = absk.size
@@ -409,7 +409,7 @@ def lap(p, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed,
         Z0 = np.empty(0)
         FG = np.empty(0)
     # track terms in the middle of each step i -> i + 1 (the midpoint stages)
-    MKh = _halves(MK, closed)
+    MKh = m * absk_h
     Z0h = _halves(Z0, closed) if flags[F_GRADE] else Z0
     FGh = _halves(FG, closed) if flags[F_GRADE] else FG
     CHh = _halves(CH, closed) if flags[F_WIND] else CH
@@ -479,13 +479,13 @@ def lap(p, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed,
 
 
 @njit(cache=True)
-def _sample(k, P, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
+def _sample(k, P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
             times, speed, keep_speed):
     """:func:`lap` of row k of P into times[k] (and speed[k] if keep_speed), own work arrays."""
     n = absk.size
     V = np.empty(n)
     GP = np.zeros(n if flags[F_SHIFT] else 0, dtype=np.int64)
-    times[k] = lap(P[k], flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed,
+    times[k] = lap(P[k], flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed,
                    v_start2, v_end2, V, GP)
     if keep_speed:
         for i in range(n):
@@ -493,18 +493,18 @@ def _sample(k, P, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, 
 
 
 @njit(cache=True, parallel=True)
-def batch(P, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
+def batch(P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
           times, speed, keep_speed):
     """:func:`lap` for every row of P (prange over samples); speed (N, n) filled if keep_speed."""
     for k in prange(P.shape[0]):
-        _sample(k, P, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
+        _sample(k, P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
                 times, speed, keep_speed)
 
 
 @njit(cache=True)
-def batch_serial(P, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
+def batch_serial(P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
                  times, speed, keep_speed):
     """:func:`batch` on one thread (inside worker processes: no threading layer after a fork)."""
     for k in range(P.shape[0]):
-        _sample(k, P, flags, absk, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
+        _sample(k, P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
                 times, speed, keep_speed)

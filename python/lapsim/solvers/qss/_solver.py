@@ -202,7 +202,15 @@ def _track_arrays(track) -> dict:
     if not ds > 0 or np.max(np.abs(steps - ds)) > 1e-6 * max(ds, 1.0):
         raise TrackError(f"track {name!r}: s must be a uniform grid (ds = {ds!r}, steps {steps.min():g}..{steps.max():g})")
     closed = bool(getattr(track, "closed", True))
-    return {"s": s, "kappa": kappa, "ds": ds, "closed": closed, "name": name, "track": track}
+    mid = getattr(track, "curvature_mid", None)
+    if mid is None:
+        absk_mid = _halves(np.abs(kappa), closed)
+    else:
+        absk_mid = np.abs(np.asarray(mid, dtype=float))
+        if absk_mid.shape != s.shape or not np.all(np.isfinite(absk_mid)):
+            raise TrackError(f"track {name!r}: curvature_mid must be {s.size} finite values")
+    return {"s": s, "kappa": kappa, "absk_mid": absk_mid, "ds": ds, "closed": closed, "name": name,
+            "track": track}
 
 
 def _grade_of(tr) -> np.ndarray:
@@ -301,6 +309,7 @@ class _Setup:
         self.ds = tr["ds"]
         self.closed = tr["closed"]
         self.absk = np.abs(tr["kappa"])
+        self.absk_h = tr["absk_mid"]          # |curvature| in the middle of each step
         val = _picker(values, idx)
         self.size = int(values["mass"].size if idx is None else idx.size)
         self._set_forces(val, on)
@@ -473,7 +482,7 @@ def _forces(su: _Setup, idx: np.ndarray, q: np.ndarray, half: bool = False) -> d
     gi = su.gear_tab[jo]
     m = float(su.m)
     terms = (lambda a: _halves(a, su.closed)[idx]) if half else (lambda a: a[idx])
-    fy = (m * terms(su.absk)) * q
+    fy = (m * (su.absk_h[idx] if half else su.absk[idx])) * q
     if su.grade_on:
         z0, fg = su.mg * terms(su.cos_p), su.mg * terms(su.sin_p)
     else:
@@ -623,7 +632,7 @@ def _kernel_inputs(su: _Setup) -> tuple:
         put(k.WS, su.ws)
         CH, SH = su.ch, su.sh
     assert su.absk.size == n
-    return P, flags, (su.absk, grade, CH, SH, G, S, GEAR, H, HS, float(su.band), su.gr2, float(su.ds),
+    return P, flags, (su.absk, su.absk_h, grade, CH, SH, G, S, GEAR, H, HS, float(su.band), su.gr2, float(su.ds),
                       bool(su.closed))
 
 
