@@ -1,11 +1,27 @@
-"""Fixtures shared by the test modules: the bundled circuit and car, loaded once a session."""
+"""Fixtures shared by the test modules: the bundled circuit and car, loaded once a session, and
+the design cache kept in a temporary folder."""
 
 import contextlib
+import os
 
 import pytest
 
 from lapsim.model import EXAMPLE_TRACK, load_track
 from lapsim.model import EXAMPLE_VEHICLE, load_vehicle
+
+
+@pytest.fixture(scope="session", autouse=True)
+def design_cache(tmp_path_factory):
+    """Keep the OLHS design cache (``$LAPSIM_CACHE_DIR``, else ``~/.cache/lapsim``) inside the
+    session's temporary folder, for every test and every subprocess a test starts (they inherit
+    os.environ).  Set in os.environ directly: monkeypatch is function-scoped."""
+    old = os.environ.get("LAPSIM_CACHE_DIR")
+    os.environ["LAPSIM_CACHE_DIR"] = str(tmp_path_factory.mktemp("olhs_cache"))
+    yield
+    if old is None:
+        os.environ.pop("LAPSIM_CACHE_DIR", None)
+    else:
+        os.environ["LAPSIM_CACHE_DIR"] = old
 
 
 @pytest.fixture(scope="session")

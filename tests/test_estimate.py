@@ -37,18 +37,6 @@ SUPERFJ = ROOT / "python" / "lapsim" / "data" / "superfj.toml"
 NAMES = list(DEFAULT_PARAMS)   # drag_coefficient, driveline_efficiency, friction_coefficient
 
 
-@pytest.fixture(scope="module", autouse=True)
-def design_cache(tmp_path_factory):
-    """Keep the OLHS design cache inside the test's temporary folder."""
-    old = os.environ.get("LAPSIM_CACHE_DIR")
-    os.environ["LAPSIM_CACHE_DIR"] = str(tmp_path_factory.mktemp("olhs_cache"))
-    yield
-    if old is None:
-        os.environ.pop("LAPSIM_CACHE_DIR", None)
-    else:
-        os.environ["LAPSIM_CACHE_DIR"] = old
-
-
 @pytest.fixture(scope="module")
 def track():
     return load_track(EXAMPLE_TRACK)
