@@ -295,15 +295,14 @@ def test_killed_run_resumes_to_the_identical_answer(tmp_path, objective):
 
 @pytest.mark.slow
 def test_dask_local_cluster_gives_the_same_costs(objective):
-    pytest.importorskip("distributed")
+    import distributed  # a [test] dependency: missing, the test fails
+
     ranges = {k: LITERATURE_RANGES[k] for k in NAMES}
     local = run_monte_carlo(objective, ranges, 300, seed=4, chunk_size=100)
     spread = run_monte_carlo(objective, ranges, 300, seed=4, chunk_size=100, dask="local")
     assert spread.chunks_computed == 3
     assert np.array_equal(local.rmse, spread.rmse) and np.array_equal(local.lap_time, spread.lap_time)
     # a scheduler address (here a cluster of this process's threads on the loopback)
-    import distributed
-
     with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None,
                                   protocol="tcp", host="127.0.0.1") as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")

@@ -627,10 +627,7 @@ def test_track_from_log_curvature_fallback(fake_track_module, session):
 
 
 def test_track_from_log_real_track_module(fuji_log):
-    try:
-        from lapsim.model import track_from_latlon  # noqa: F401
-    except ImportError:
-        pytest.skip("lapsim.model._track.track_from_latlon is not available yet")
+    from lapsim.model import track_from_latlon  # noqa: F401  (an ImportError fails the test)
     lap = select_lap(fuji_log)
     tr = track_from_log(lap, ds=2.0)
     assert 4400 < tr.length < 4700
