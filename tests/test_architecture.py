@@ -159,3 +159,60 @@ def test_modules_and_functions_stay_small():
         offenders += [f"{where}:{line} {name}: {length} lines (at most {MAX_FUNCTION_LINES})"
                       for name, line, length in _functions(ast.parse(text)) if length > MAX_FUNCTION_LINES]
     assert not offenders, "too large:\n" + "\n".join(offenders)
+
+
+#: where a unit literal belongs: units.py defines them, the textbook's data are the book's own figures
+UNIT_LITERAL_HOMES = {"units.py", "textbook/_book.py"}
+#: numbers that are a unit in disguise: km/h per m/s and its inverse, the unit g, rpm <-> rad/s
+_UNIT_NUMBERS = {3.6: "3.6 (km/h: lapsim.units.KMH)", 1 / 3.6: "1/3.6 (km/h: lapsim.units.KMH)",
+                 9.80665: "9.80665 (the unit g: lapsim.units.G0)",
+                 2 * 3.141592653589793 / 60: "2 pi/60 (rpm: lapsim.units.RPM)",
+                 60 / (2 * 3.141592653589793): "60/(2 pi) (rpm: 1 / lapsim.units.RPM)"}
+#: rpm factors written out (on ast.unparse of an arithmetic expression)
+_PI = r"(?:math|np|numpy)\.pi"
+_RPM_FACTORS = [rf"\b60(?:\.0*)? / \(2(?:\.0*)? \* {_PI}\)", rf"\b2(?:\.0*)? \* {_PI} / 60\b",
+                rf"{_PI} / 30\b", rf"\b30(?:\.0*)? / {_PI}", rf"{_PI} \* 2(?:\.0*)? / 60\b"]
+
+
+def _unit_literals(text: str):
+    """(line, what) of every unit literal in the code of a module: numbers and arithmetic only,
+    so comments and docstrings may name them; expressions inside f-strings are included."""
+    import math
+    import re
+
+    found = set()
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, ast.Constant) and type(node.value) is float:
+            found.update((node.lineno, what) for number, what in _UNIT_NUMBERS.items()
+                         if math.isclose(node.value, number, rel_tol=1e-4))
+        elif isinstance(node, ast.BinOp):
+            code = ast.unparse(node)
+            found.update((node.lineno, f"{match.group(0)} (rpm: lapsim.units.RPM)")
+                         for match in (re.search(pattern, code) for pattern in _RPM_FACTORS) if match)
+    return sorted(found)
+
+
+def test_units_are_written_once():
+    """Issue 10: km/h, the unit g and rpm are lapsim.units.KMH, G0 and RPM; no module writes the
+    number itself (the car's own gravity is Vehicle.gravity, model._vehicle.DEFAULT_GRAVITY)."""
+    offenders = [f"{path.relative_to(PACKAGE).as_posix()}:{line} {what}"
+                 for path in MODULES if path.relative_to(PACKAGE).as_posix() not in UNIT_LITERAL_HOMES
+                 for line, what in _unit_literals(path.read_text(encoding="utf-8"))]
+    assert not offenders, "unit literals outside lapsim/units.py:\n" + "\n".join(offenders)
+
+
+def test_the_unit_literal_check_sees_code_not_prose():
+    code = textwrap.dedent('''
+        """Speeds in km/h are m/s * 3.6; 9.80665 m/s^2 is one g."""
+        import math
+        import numpy as np
+        # 60 / (2 * math.pi) rpm per rad/s
+        a = v * 3.6
+        b = f"{v / 3.6:.0f} km/h at {w * 60.0 / (2.0 * math.pi):.0f} rpm"
+        c = rpm * np.pi / 30
+        d = 2 * math.pi / 60.0
+        e = a_y / 9.80665
+        f = "3.6"
+        g = 3.61 + 36 + 60 / 2
+    ''')
+    assert [line for line, _ in _unit_literals(code)] == [6, 7, 7, 8, 9, 10]

@@ -30,7 +30,7 @@ import numpy as np
 import pandas as pd
 
 from lapsim.errors import LapsimError
-from lapsim.units import G0
+from lapsim.units import G0, KMH, RPM
 
 BRAKE_PRESSURE_AT_MAX_FORCE = 80e5  # Pa; the synthetic brake system's gain
 RUN_IN_S = 2.0  # s of data before the first beacon
@@ -204,9 +204,9 @@ def synthesize(track, vehicle, *, laps: int = 3, seed: int = 0, sensors: SensorM
     lon_acc = at("a_x", accel_times) + rng.normal(0.0, sensors.accel_g * G0, accel_times.size)
     lat_acc = at("a_y", accel_times) + rng.normal(0.0, sensors.accel_g * G0, accel_times.size)
 
-    speed = at("v") + rng.normal(0.0, sensors.speed_kmh / 3.6, t.size)
+    speed = at("v") + rng.normal(0.0, sensors.speed_kmh / KMH, t.size)
     if sensors.speed_scale != 1.0 or sensors.speed_offset_kmh != 0.0:
-        speed = speed * sensors.speed_scale + sensors.speed_offset_kmh / 3.6
+        speed = speed * sensors.speed_scale + sensors.speed_offset_kmh / KMH
     channels = pd.DataFrame({
         "time": t,
         "speed": np.maximum(speed, 0.0),
@@ -216,7 +216,7 @@ def synthesize(track, vehicle, *, laps: int = 3, seed: int = 0, sensors: SensorM
         "heading": heading,
         "lat_acc": np.interp(t, accel_times, lat_acc),
         "lon_acc": np.interp(t, accel_times, lon_acc),
-        "engine_speed": np.maximum(at("engine_speed") + rng.normal(0.0, sensors.engine_rpm * np.pi / 30, t.size), 0.0),
+        "engine_speed": np.maximum(at("engine_speed") + rng.normal(0.0, sensors.engine_rpm * RPM, t.size), 0.0),
         "throttle": np.clip(at("throttle") + rng.normal(0.0, sensors.throttle_pct / 100, t.size), 0.0, 1.0),
         "brake": at("brake_force") * BRAKE_PRESSURE_AT_MAX_FORCE / vehicle.max_brake_force,
     })

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+from lapsim.units import KMH
+
 from ._main import _check_outputs, _console, _load_vehicle, _subcommand, _write_outputs
 
 
@@ -49,8 +51,8 @@ def run(args) -> int:
         "lap_time_s": result.lap_time,
         "method": result.method,
         "track_length_m": track.length,
-        "top_speed_kmh": float(table["v"].max() * 3.6),
-        "min_speed_kmh": float(table["v"].min() * 3.6),
+        "top_speed_kmh": float(table["v"].max() * KMH),
+        "min_speed_kmh": float(table["v"].min() * KMH),
     }
     if args.json:
         print(json.dumps(summary, indent=2))

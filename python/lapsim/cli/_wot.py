@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 from lapsim.errors import LapsimError
+from lapsim.units import KMH
 
 from ._main import _console, _load_vehicle, _subcommand
 
@@ -35,8 +36,8 @@ def run(args) -> int:
     run = accelerate(CarFmu(args.fmu), vehicle, duration=args.duration)
     result = {
         "vehicle": vehicle.name,
-        "time_0_100_kmh_s": run.time_to_speed(100 / 3.6),
-        "top_speed_kmh": run.top_speed * 3.6,
+        "time_0_100_kmh_s": run.time_to_speed(100 / KMH),
+        "top_speed_kmh": run.top_speed * KMH,
     }
     if args.json:
         print(json.dumps(result, indent=2))

@@ -22,7 +22,7 @@ from scipy.ndimage import gaussian_filter1d
 from scipy.signal import find_peaks
 
 from lapsim.identify._samples import MIN_SPEED, Samples, _phase_labels, _savgol, block_bootstrap, runs
-from lapsim.units import RPM
+from lapsim.units import KMH, RPM
 
 # gears
 GEAR_BIN = 0.002              # histogram bin of ln(w / v)
@@ -433,7 +433,7 @@ def fit_coastdown(s: Samples, gears: GearFit | None, *, gravity: float) -> Coast
     if fit.duration_s < COAST_MIN_TOTAL_S:
         why.append(f"{fit.duration_s:.1f} s of coasting in all (need {COAST_MIN_TOTAL_S:g} s)")
     if fit.speed_range and fit.speed_range[1] < COAST_MIN_SPEED_RATIO * fit.speed_range[0]:
-        why.append(f"coast speeds span only {3.6 * fit.speed_range[0]:.0f}-{3.6 * fit.speed_range[1]:.0f} km/h")
+        why.append(f"coast speeds span only {KMH * fit.speed_range[0]:.0f}-{KMH * fit.speed_range[1]:.0f} km/h")
     if why:
         fit.reason = "not identifiable: " + "; ".join(why)
         return fit

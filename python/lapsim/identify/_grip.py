@@ -17,7 +17,7 @@ from lapsim.analysis import grip_envelope
 from lapsim.identify._fits import WOT_FRACTION
 from lapsim.identify._samples import (BOOTSTRAP, MIN_SPEED, SEED, Samples, _moving_average, _phase_labels,
                                       block_bootstrap, runs)
-from lapsim.units import G0
+from lapsim.units import G0, KMH
 
 # grip
 GRIP_SMOOTH_S = 0.5
@@ -203,15 +203,15 @@ def fit_grip(s: Samples, *, mass: float, gravity: float, c2: float, c0: float, r
         sub = comb[rows][sel]
         b = block_bootstrap(lambda r, sub=sub: np.array([np.quantile(sub[r], quantile)]), phase[sel], n_boot=100)
         blocks = int(np.unique(phase[sel]).size)
-        table.append({"v_low_kmh": 3.6 * edges[k], "v_high_kmh": 3.6 * edges[k + 1],
-                      "v_mid_kmh": 3.6 * float(np.median(vv[sel])), "samples": int(sel.sum()),
+        table.append({"v_low_kmh": KMH * edges[k], "v_high_kmh": KMH * edges[k + 1],
+                      "v_mid_kmh": KMH * float(np.median(vv[sel])), "samples": int(sel.sum()),
                       "blocks_5s": blocks, "envelope_g": float(np.quantile(sub, quantile)),
                       "se_g": float(np.std(b[:, 0])) if b.size else float("nan"),
                       "in_v2_fit": bool(sel.sum() >= BAND_MIN_SAMPLES and blocks >= BAND_MIN_BLOCKS)})
     fit.bands = pd.DataFrame(table)
     fitted = fit.bands[fit.bands["in_v2_fit"]] if len(table) else fit.bands
     if len(fitted) >= 3:
-        vm = fitted["v_mid_kmh"].to_numpy() / 3.6
+        vm = fitted["v_mid_kmh"].to_numpy() / KMH
         e = fitted["envelope_g"].to_numpy()
         se = np.maximum(np.nan_to_num(fitted["se_g"].to_numpy(), nan=1.0), BAND_MIN_SE_G)
         Wt = 1.0 / se ** 2
@@ -226,8 +226,8 @@ def fit_grip(s: Samples, *, mass: float, gravity: float, c2: float, c0: float, r
             mu0 = fit.intercept_g * G0 / gravity
             fit.cl_a_m2 = float(2.0 * mass * fit.slope_per_v2 * G0 / (mu0 * rho))
             fit.notes.append(
-                f"the grip envelope grows with v^2 ({100 * growth:.0f} % from {3.6 * vm.min():.0f} to "
-                f"{3.6 * vm.max():.0f} km/h, slope {fit.slope_per_v2:.2e} +- {fit.slope_se:.1e} g/(m/s)^2): "
+                f"the grip envelope grows with v^2 ({100 * growth:.0f} % from {KMH * vm.min():.0f} to "
+                f"{KMH * vm.max():.0f} km/h, slope {fit.slope_per_v2:.2e} +- {fit.slope_se:.1e} g/(m/s)^2): "
                 f"this points to downforce, about ClA = {fit.cl_a_m2:.2f} m^2 with mu0 = {mu0:.2f} "
                 "(written as the downforce effect)")
         else:
@@ -278,7 +278,7 @@ def _braking_grip(fit: GripFit, s: Samples, ax_s: np.ndarray, ay_s: np.ndarray, 
     rng = np.random.default_rng(SEED)
     boot = np.median(used[rng.integers(0, used.size, size=(BOOTSTRAP, used.size))], axis=1)
     fit.braking_mu_se = float(np.std(boot))
-    fit.braking_zones = pd.DataFrame({"time_s": s.t[peak], "speed_kmh": 3.6 * s.v[peak],
+    fit.braking_zones = pd.DataFrame({"time_s": s.t[peak], "speed_kmh": KMH * s.v[peak],
                                       "deceleration_g": decel[peak] / G0, "grip_used": used})
 
 
@@ -314,5 +314,5 @@ def _apex_grip(fit: GripFit, s: Samples, ay_s: np.ndarray, *, mass: float, gravi
     rng = np.random.default_rng(SEED)
     boot = np.median(used[rng.integers(0, used.size, size=(BOOTSTRAP, used.size))], axis=1)
     fit.apex_mu_se = float(np.std(boot))
-    fit.apexes = pd.DataFrame({"time_s": s.t[idx], "speed_kmh": 3.6 * v[idx], "lateral_g": lateral / G0,
+    fit.apexes = pd.DataFrame({"time_s": s.t[idx], "speed_kmh": KMH * v[idx], "lateral_g": lateral / G0,
                                "grip_used": used})

@@ -100,7 +100,7 @@ from lapsim.identify._fits import (
 from lapsim.identify._grip import BrakeFit, GripFit, fit_brakes, fit_grip
 from lapsim.identify._samples import Samples, prepare_samples
 from lapsim.model import EXAMPLE_VEHICLE, MASS_RANGE_KG, MAX_GEARS, MAX_TABLE_POINTS, Vehicle, load_vehicle
-from lapsim.units import G0, RPM
+from lapsim.units import G0, KMH, RPM
 
 __all__ = ["Estimate", "Identification", "identify_vehicle", "identify_log", "MIN_MASS_KG", "MAX_MASS_KG"]
 
@@ -197,7 +197,7 @@ class Identification:
                                       if d["method"].startswith("coast")), None),
             "u0": c.u0, "u0_se": c.u0_se, "samples": c.n_samples, "phases": c.n_phases,
             "duration_s": c.duration_s,
-            "speed_range_kmh": [3.6 * x for x in c.speed_range] if c.speed_range else None,
+            "speed_range_kmh": [KMH * x for x in c.speed_range] if c.speed_range else None,
             "in_gear_fraction": c.in_gear_fraction, "notes": c.notes,
         }
         out["brakes"] = {

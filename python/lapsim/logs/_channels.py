@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from lapsim.errors import LogError
-from lapsim.units import G0
+from lapsim.units import G0, KMH, RPM
 
 __all__ = ["AIM_CHANNELS", "CANONICAL_CHANNELS", "CHANNEL_ALIASES", "MOTEC_CHANNELS", "UNITS"]
 
@@ -57,11 +57,11 @@ _NSAT_ALIASES = ("gps nsat", "gps sats", "gps satellites", "nsat", "satellites")
 #: kind -> {unit (casefolded): factor to SI}
 UNITS: dict[str, dict[str, float]] = {
     "time": {"s": 1.0, "sec": 1.0},
-    "speed": {"km/h": 1 / 3.6, "kph": 1 / 3.6, "kmh": 1 / 3.6, "mph": 0.44704, "m/s": 1.0},
+    "speed": {"km/h": 1 / KMH, "kph": 1 / KMH, "kmh": 1 / KMH, "mph": 0.44704, "m/s": 1.0},
     "coordinate": {"deg": 1.0, "°": 1.0, "degrees": 1.0, "rad": 180.0 / math.pi},
     "length": {"m": 1.0, "ft": 0.3048},
     "acceleration": {"g": G0, "m/s^2": 1.0, "m/s2": 1.0, "m/s²": 1.0},
-    "rotation": {"rpm": 2 * math.pi / 60.0, "rad/s": 1.0},
+    "rotation": {"rpm": RPM, "rad/s": 1.0},
     "fraction": {"%": 0.01},
     "pressure": {"bar": 1e5, "kpa": 1e3, "psi": 6894.757293168},
     "angle": {"deg": math.pi / 180.0, "°": math.pi / 180.0, "degrees": math.pi / 180.0, "rad": 1.0},
@@ -74,13 +74,13 @@ _SIGNS: dict[str, dict[str, float]] = {"aim": {"lat_acc": -1.0, "steering": -1.0
 #: canonical -> (column name, unit, decimals, factor SI -> native) written by write_aim_csv
 AIM_CHANNELS: dict[str, tuple[str, str, int, float]] = {
     "time": ("Time", "s", 3, 1.0),
-    "speed": ("GPS Speed", "km/h", 4, 3.6),
+    "speed": ("GPS Speed", "km/h", 4, KMH),
     "latitude": ("GPS Latitude", "deg", 8, 1.0),
     "longitude": ("GPS Longitude", "deg", 8, 1.0),
     "altitude": ("GPS Altitude", "m", 4, 1.0),
     "lat_acc": ("GPS LatAcc", "g", 4, -1.0 / G0),
     "lon_acc": ("GPS LonAcc", "g", 4, 1.0 / G0),
-    "engine_speed": ("RPM", "rpm", 0, 60.0 / (2 * math.pi)),
+    "engine_speed": ("RPM", "rpm", 0, 1 / RPM),
     "throttle": ("Throttle-pct", "%", 2, 100.0),
     "brake": ("BRK", "bar", 2, 1e-5),
     "steering": ("steering", "deg", 2, -180.0 / math.pi),
@@ -90,13 +90,13 @@ AIM_CHANNELS: dict[str, tuple[str, str, int, float]] = {
 #: the same for write_motec_csv
 MOTEC_CHANNELS: dict[str, tuple[str, str, int, float]] = {
     "time": ("Time", "s", 3, 1.0),
-    "speed": ("Ground Speed", "km/h", 4, 3.6),
+    "speed": ("Ground Speed", "km/h", 4, KMH),
     "latitude": ("GPS Latitude", "deg", 8, 1.0),
     "longitude": ("GPS Longitude", "deg", 8, 1.0),
     "altitude": ("GPS Altitude", "m", 4, 1.0),
     "lat_acc": ("G Force Lat", "G", 4, 1.0 / G0),
     "lon_acc": ("G Force Long", "G", 4, 1.0 / G0),
-    "engine_speed": ("Engine RPM", "rpm", 0, 60.0 / (2 * math.pi)),
+    "engine_speed": ("Engine RPM", "rpm", 0, 1 / RPM),
     "throttle": ("Throttle Pos", "%", 2, 100.0),
     "brake": ("Brake Pressure", "bar", 2, 1e-5),
     "steering": ("Steered Angle", "deg", 2, 180.0 / math.pi),

@@ -18,6 +18,7 @@ from lapsim.errors import LapsimWarning, TrackError
 from lapsim.logs._interp import interp_column
 from lapsim.model import (Track, elevation_profile, fit_closed_line, fuse_curvature, local_tangent_plane,
                           remove_lap_drift, smooth_closed_samples, track_from_line)
+from lapsim.units import G0, KMH
 
 if TYPE_CHECKING:  # pragma: no cover
     from lapsim.logs._laps import Lap
@@ -333,11 +334,11 @@ def _plausibility(lap: Lap, s: np.ndarray, curvature: np.ndarray, length: float)
     if "speed" in lap.data:
         v = interp_column(s * lap.length / length, lap.data["distance"].to_numpy(float),
                           lap.data["speed"].to_numpy(float))
-        g_lat = np.where(np.isfinite(v), v, 0.0) ** 2 * np.abs(curvature) / 9.80665
+        g_lat = np.where(np.isfinite(v), v, 0.0) ** 2 * np.abs(curvature) / G0
         worst = int(np.argmax(g_lat))
         if g_lat[worst] > IMPLAUSIBLE_LATERAL_G:
             _warn(lap, f"lap {lap.number}: the circuit has a {1 / abs(curvature[worst]):.1f} m radius at "
-                       f"{s[worst]:.0f} m where the car does {v[worst] * 3.6:.0f} km/h ({g_lat[worst]:.1f} g): "
+                       f"{s[worst]:.0f} m where the car does {v[worst] * KMH:.0f} km/h ({g_lat[worst]:.1f} g): "
                        f"a GPS glitch; raise --gps-smoothing or give --track")
     if lap.distance_source != "gps" and abs(length / lap.length - 1.0) > DISTANCE_MISMATCH_WARN:
         _warn(lap, f"lap {lap.number}: the circuit from the GPS is {length:.0f} m, the lap's distance "

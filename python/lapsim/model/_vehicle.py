@@ -20,7 +20,7 @@ import numpy as np
 
 from lapsim._io import atomic_write_text
 from lapsim.errors import VehicleError
-from lapsim.units import RPM
+from lapsim.units import KMH, RPM
 
 __all__ = [
     "Chassis",
@@ -50,7 +50,11 @@ PLAUSIBLE_POWER_PER_MASS = 1_200.0             # W/kg: a Formula 1 car with its 
 PLAUSIBLE_FRICTION = 2.5                       # tyre mu: slicks ~1.7 (downforce is a separate effect)
 PLAUSIBLE_BRAKE_G = (0.3, 5.0)                 # brake force / (m g)
 PLAUSIBLE_WHEEL_RADIUS_M = (0.1, 0.6)
-MIN_PLAUSIBLE_TOP_SPEED = 40.0 / 3.6           # m/s
+MIN_PLAUSIBLE_TOP_SPEED = 40.0 / KMH           # m/s
+
+#: the car's local gravity, m/s^2 (a physical input, not the unit g: lapsim.units.G0); a vehicle
+#: file does not set it
+DEFAULT_GRAVITY = 9.81
 
 # Effect name -> its parameters, in the contract's order.
 EFFECT_PARAMETERS: dict[str, tuple[str, ...]] = {
@@ -141,7 +145,7 @@ class Vehicle:
     rev_limit: float
     shift_speed: float
     max_brake_force: float
-    gravity: float = 9.81
+    gravity: float = DEFAULT_GRAVITY
     chassis: Chassis | None = None
     # hash=False: a frozen dataclass hashes its fields and a dict cannot be hashed.
     effects: Mapping[str, Mapping[str, float]] = field(default_factory=dict, hash=False)
@@ -438,7 +442,7 @@ def plausibility_warnings(vehicle: Vehicle, source: str | None = None) -> list[s
                                     f"car's {m:g} kg: implausible inertias")
     top = top_speed_estimate(vehicle)
     if top < MIN_PLAUSIBLE_TOP_SPEED:
-        say("engine_torque_table", f"gives a top speed of only {top * 3.6:.0f} km/h on a flat road: implausible "
+        say("engine_torque_table", f"gives a top speed of only {top * KMH:.0f} km/h on a flat road: implausible "
                                    f"for a racing car")
     return out
 
@@ -486,7 +490,7 @@ def vehicle_from_dict(data: dict, source: str = "<dict>") -> Vehicle:
         parsed_effects[effect] = dict(params)
     values["effects"] = parsed_effects
     values["chassis"] = (Chassis(*(values.pop(n) for n in _CHASSIS_FIELDS)) if chassis_present else None)
-    values["gravity"] = 9.81
+    values["gravity"] = DEFAULT_GRAVITY
 
     # Same checks as Vehicle.__post_init__, but with the file's key names and units in the message.
     _clamp_shift_speed(values, where)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from lapsim.reporting._html import new_figure
-from lapsim.units import G0
+from lapsim.units import G0, KMH
 
 
 
@@ -13,7 +13,7 @@ def lap_figure(results, title: str = ""):
     speed_axis, gg_axis = fig.subplots(1, 2, gridspec_kw={"width_ratios": [2.6, 1]})
     for result in results:
         table = result.table
-        speed_axis.plot(table["s"], table["v"] * 3.6, lw=1.2, label=f"{result.method}: {result.lap_time:.2f} s")
+        speed_axis.plot(table["s"], table["v"] * KMH, lw=1.2, label=f"{result.method}: {result.lap_time:.2f} s")
         gg_axis.plot(table["a_y"] / G0, table["a_x"] / G0, ".", ms=1.5, alpha=0.6, label=result.method)
     speed_axis.set_xlabel("distance [m]")
     speed_axis.set_ylabel("speed [km/h]")

@@ -43,7 +43,7 @@ import pandas as pd
 
 from lapsim._io import atomic_write_bytes, atomic_write_text
 from lapsim.errors import LapsimError
-from lapsim.units import G0, KMH
+from lapsim.units import G0, KMH, RPM
 from lapsim.model import full_load_force  # noqa: F401  (the G-G envelope's traction side; re-exported)
 
 DPI = 110
@@ -403,7 +403,7 @@ def vehicle_table(vehicle) -> dict:
         "driveline efficiency": vehicle.driveline_efficiency, "final drive": vehicle.final_drive_ratio,
         "gear ratios": list(vehicle.gear_ratios),
         "peak torque [N m]": max(vehicle.engine_torque_table),
-        "rev limit [rpm]": vehicle.rev_limit * 60 / (2 * math.pi),
+        "rev limit [rpm]": vehicle.rev_limit / RPM,
         "max brake force [N]": vehicle.max_brake_force,
     }
     for effect, params in dict(vehicle.effects).items():

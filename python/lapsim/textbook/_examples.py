@@ -19,6 +19,7 @@ from scipy.linalg import solve_continuous_lyapunov
 from scipy.optimize import minimize_scalar
 
 from ..errors import LapsimError
+from ..units import KMH
 from . import _book as book
 from ._fmu import ExampleFmu
 
@@ -87,7 +88,7 @@ def example_4_1(drag_coefficient: float = book.EX4_3["C_d"], rolling_resistance:
     fmu = _fmu(POINT_MASS_MODEL, fmus)
     tests = []
     for vi_kmh, vf_kmh in (high_kmh, low_kmh):
-        vi, vf = vi_kmh / 3.6, vf_kmh / 3.6
+        vi, vf = vi_kmh / KMH, vf_kmh / KMH
         duration = coast_down_time(fmu, parameters, vi, vf)
         tests.append({"initial_speed_m_s": vi, "final_speed_m_s": vf, "duration_s": duration,
                       "mean_speed_m_s": (vi + vf) / 2, "mean_deceleration_m_s2": (vi - vf) / duration})

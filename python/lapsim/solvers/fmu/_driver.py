@@ -24,6 +24,7 @@ from lapsim.build import EXTENDED_MODEL, default_fmu_path
 from lapsim.errors import LapsimError
 from lapsim.model import best_gear, select_gear  # noqa: F401  (the driver's gear rule)
 from lapsim.solvers.fmu._runtime import CarFmu, fmu_parameters
+from lapsim.units import KMH, RPM
 
 if TYPE_CHECKING:
     from lapsim.solvers.qss import LapResult
@@ -214,11 +215,10 @@ STUCK_TIME_MARGIN = 5.0  # s
 
 
 def _stuck(why: str, s: float, time: float, v: float, gear: int, engine_speed: float, vehicle) -> StuckLapError:
-    rpm = 60.0 / (2.0 * np.pi)
     return StuckLapError(
-        f"the driver did not finish the lap: stuck at s = {s:.0f} m, t = {time:.1f} s, {v * 3.6:.0f} km/h in gear "
-        f"{gear} at {engine_speed * rpm:.0f} rpm (shift {vehicle.shift_speed * rpm:.0f} rpm, rev limit "
-        f"{vehicle.rev_limit * rpm:.0f} rpm): {why}")
+        f"the driver did not finish the lap: stuck at s = {s:.0f} m, t = {time:.1f} s, {v * KMH:.0f} km/h in gear "
+        f"{gear} at {engine_speed / RPM:.0f} rpm (shift {vehicle.shift_speed / RPM:.0f} rpm, rev limit "
+        f"{vehicle.rev_limit / RPM:.0f} rpm): {why}")
 
 
 def drive_lap(track, vehicle, fmu: CarFmu | None = None, *, v0: float | None = None,
