@@ -216,3 +216,33 @@ def test_the_unit_literal_check_sees_code_not_prose():
         g = 3.61 + 36 + 60 / 2
     ''')
     assert [line for line, _ in _unit_literals(code)] == [6, 7, 7, 8, 9, 10]
+
+
+def test_every_subpackage_says_what_it_is_for_and_exports_its_names():
+    """Issue 10: each subpackage's __init__ has a docstring and an __all__ whose names it defines,
+    imports, or holds as a subpackage (lapsim.build's compiler names come from its __getattr__)."""
+    offenders = []
+    for path in sorted(PACKAGE.rglob("__init__.py")):
+        if path.parent == PACKAGE:
+            continue   # the top package holds only __version__
+        where = path.relative_to(PACKAGE).as_posix()
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        if ast.get_docstring(tree) is None:
+            offenders.append(f"{where}: no docstring")
+        exported = [node.value for node in tree.body if isinstance(node, ast.Assign)
+                    and any(getattr(t, "id", None) == "__all__" for t in node.targets)]
+        if not exported:
+            offenders.append(f"{where}: no __all__")
+            continue
+        names = ast.literal_eval(exported[0])
+        if len(names) != len(set(names)):
+            offenders.append(f"{where}: __all__ lists a name twice")
+        defined = {n for n in names if (path.parent / n).is_dir()} | {
+            a.asname or a.name for node in ast.walk(tree) if isinstance(node, (ast.Import, ast.ImportFrom))
+            for a in node.names} | {
+            getattr(t, "id", None) for node in tree.body if isinstance(node, ast.Assign) for t in node.targets} | {
+            node.name for node in tree.body if isinstance(node, (ast.FunctionDef, ast.ClassDef))}
+        lazy = any(isinstance(node, ast.FunctionDef) and node.name == "__getattr__" for node in tree.body)
+        offenders += [f"{where}: __all__ names {n!r}, which it does not define" for n in names
+                      if n not in defined and not lazy]
+    assert not offenders, "\n".join(offenders)

@@ -2,3 +2,4 @@
 FMU driven by a driver controller (:mod:`lapsim.solvers.fmu`). Both give a LapResult.
 """
 
+__all__ = ["fmu", "qss"]
