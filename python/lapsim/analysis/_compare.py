@@ -137,7 +137,7 @@ def channel_gaps(lap, channels: Sequence[str] = ("speed",), min_gap_s: float = 0
     """``(channel, t_from, t_to)`` [s of lap time] of every run of missing samples in the lap's
     ``channels`` whose valid neighbours are more than ``min_gap_s`` apart (the ends of the lap
     count as neighbours).  Reading the log already bridged the gaps up to 0.5 s
-    (:mod:`lapsim.logdata`); what is left is data the logger does not have.
+    (:func:`lapsim.logs.read_log`); what is left is data the logger does not have.
     """
     data = lap.data
     t = data["time"].to_numpy(float)

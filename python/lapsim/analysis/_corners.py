@@ -258,7 +258,7 @@ class LapCorners:
     source: str                        # the log file's name
     lap_time_measured: float
     lap_time_simulated: float
-    comparison: object                 # lapsim.compare.Comparison of this lap
+    comparison: object                 # lapsim.analysis.Comparison of this lap
     zones: CornerZones                 # this lap's grid indices of the corners
     table: pd.DataFrame
 

@@ -1,4 +1,4 @@
-"""Write an explicit model (``lapsim.causalize``) as FMI 2.0 and FMI 3.0 FMUs, ME and CS.
+"""Write an explicit model (``lapsim.build.causalize``) as FMI 2.0 and FMI 3.0 FMUs, ME and CS.
 
 CasADi generates C for one function ``(x, u, p) -> (der(x), y, z)``; a hand-written
 runtime (``data/fmi/lapsim_core.c``: value references, modes, an embedded Dormand-Prince

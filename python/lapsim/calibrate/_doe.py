@@ -8,7 +8,7 @@ Designs
 -------
 * ``"factorial"``: the two-level full factorial, ``2^k`` runs (k <= 8).
 * ``"olhs"`` (default): ``n`` runs of an optimized Latin Hypercube (space filling; the same
-  design as the Monte Carlo's: latinized scrambled Sobol', ``lapsim.montecarlo.unit_olhs``).
+  design as the Monte Carlo's: latinized scrambled Sobol', ``lapsim.calibrate.unit_olhs``).
 
 Effects (the sign convention)
 -----------------------------

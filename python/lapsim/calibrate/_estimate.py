@@ -426,7 +426,7 @@ class Calibration:
     tradeoffs: list[dict]
     vehicle: Any                       # calibrated Vehicle
     exploration: Any                   # doe.Exploration or None
-    monte_carlo: Any                   # montecarlo.MonteCarloResult
+    monte_carlo: Any                   # calibrate._montecarlo.MonteCarloResult
     boundary: dict[str, dict]          # per parameter: centres, boundary, counts, estimate
     density: dict[str, tuple[float, float, float]]
     refinement: Refinement
