@@ -23,6 +23,17 @@ def test_fmu_lap_agrees_with_qss_within_half_a_percent(track, car, fmu_lap):
     assert abs(fmu_lap.lap_time - qss.lap_time) / qss.lap_time <= 0.005
 
 
+def test_a_coarse_grid_is_the_same_road_for_the_driver_and_qss(track, car):
+    # a 5 m grid cut from the 1 m circuit keeps the curvature at its step middles for the QSS
+    # midpoint stages; the driver, which follows the QSS braking curve, still agrees with it
+    coarse = track.resampled(5.0)
+    assert coarse.curvature_mid is not None
+    qss, fmu = solve_qss(coarse, car).lap_time, drive_lap(coarse, car).lap_time
+    assert abs(fmu / qss - 1) <= 0.0005
+    # and that road is the 1 m circuit's: the lap within 0.1 % of the fine one
+    assert abs(qss / solve_qss(track, car).lap_time - 1) <= 0.001
+
+
 def test_fmu_lap_table_and_limits(track, car, fmu_lap):
     table = fmu_lap.table
     assert list(table.columns[: len(COLUMNS)]) == COLUMNS
