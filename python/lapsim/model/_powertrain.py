@@ -30,6 +30,7 @@ from xml.etree import ElementTree
 
 import numpy as np
 
+from lapsim.build import default_fmu_path
 from lapsim.errors import FmuError
 
 __all__ = ["DOWNSHIFT_MARGIN", "GearRule", "LIMITER_BAND_PARAMETER", "limiter_band", "upshift_speed", "gear_torques", "gear_forces",
@@ -65,7 +66,6 @@ def limiter_band(fmu_path=None) -> float:
     Modelica source (PartialCar.mo) is read instead.
     """
     if fmu_path is None:
-        from lapsim.build import default_fmu_path
         fmu_path = default_fmu_path()
     path = Path(fmu_path)
     if path.is_file():
