@@ -1,5 +1,6 @@
-"""The car and the circuit: the validated vehicle file (TOML) with its one table of effect
-parameters and bounds, the powertrain rule (full-load force per gear, limiter, gear choice),
+"""The car and the circuit: the one table of the car's parameters (every vehicle field and effect
+parameter: unit, file key, bounds, neutral value, FMU name, fit range), the validated vehicle
+file (TOML), the powertrain rule (full-load force per gear, limiter, gear choice),
 and the track (centre line, curvature, elevation).
 """
 
@@ -20,6 +21,7 @@ from ._vehicle import (
     vehicle_from_dict,
     vehicle_to_dict,
 )
+from ._params import EFFECTS, FIELDS, EffectParameter, Field
 from ._grip import GripCoefficients, grip_coefficients, longitudinal_grip, with_grip_scaled
 from ._powertrain import (
     DOWNSHIFT_MARGIN,
@@ -44,6 +46,10 @@ from ._track_lines import elevation_profile, track_from_latlon, track_from_line,
 from ._track_files import load_track
 
 __all__ = [
+    "EFFECTS",
+    "FIELDS",
+    "EffectParameter",
+    "Field",
     "GripCoefficients",
     "grip_coefficients",
     "longitudinal_grip",

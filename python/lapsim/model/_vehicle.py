@@ -20,7 +20,8 @@ import numpy as np
 
 from lapsim._io import atomic_write_text
 from lapsim.errors import VehicleError
-from lapsim.units import KMH, RPM
+from lapsim.units import KMH
+from ._params import EFFECTS, FIELDS, effect_parameters
 
 __all__ = [
     "Chassis",
@@ -56,56 +57,13 @@ MIN_PLAUSIBLE_TOP_SPEED = 40.0 / KMH           # m/s
 #: file does not set it
 DEFAULT_GRAVITY = 9.81
 
-# Effect name -> its parameters, in the contract's order.
-EFFECT_PARAMETERS: dict[str, tuple[str, ...]] = {
-    "downforce": ("cl_a_m2",),
-    "cornering_drag": ("cornering_stiffness_n_per_rad",),
-    "grade": ("elevation_scale",),
-    "traction_limit": ("cg_height_m",),
-    "rotating_inertia": ("engine_inertia_kg_m2", "wheel_inertia_kg_m2"),
-    "wind": ("speed_m_s", "direction_deg"),
-    "shift_time": ("shift_time_s",),
-    "power_loss": ("torque_scale",),
-    "friction_ellipse": ("mu_braking", "mu_traction", "exponent"),
-}
-# Parameters that would make an effect meaningless (a division by zero, negative inertia...).
-EFFECT_LIMITS = {
-    "cornering_drag.cornering_stiffness_n_per_rad": ("> 0", lambda x: x > 0),
-    "traction_limit.cg_height_m": ("> 0", lambda x: x > 0),
-    "rotating_inertia.engine_inertia_kg_m2": (">= 0", lambda x: x >= 0),
-    "rotating_inertia.wheel_inertia_kg_m2": (">= 0", lambda x: x >= 0),
-    "shift_time.shift_time_s": (">= 0", lambda x: x >= 0),
-    "power_loss.torque_scale": ("> 0", lambda x: x > 0),
-    "friction_ellipse.mu_braking": ("> 0", lambda x: x > 0),
-    "friction_ellipse.mu_traction": ("> 0", lambda x: x > 0),
-    "friction_ellipse.exponent": ("in [1, 10]", lambda x: (x >= 1) & (x <= 10)),
-}
-
-# Vehicle field -> (TOML section, TOML key, file units per SI unit).
+# Derived from the one parameter table (model._params): effect name -> its parameters in the
+# contract's order; the bounds that keep an effect meaningful (a division by zero, negative
+# inertia...); vehicle field -> (TOML section, TOML key, file units per SI unit).
+EFFECT_PARAMETERS: dict[str, tuple[str, ...]] = effect_parameters()
+EFFECT_LIMITS = {row.key: row.bound for row in EFFECTS if row.bound is not None}
 _FILE_KEYS: dict[str, tuple[str, str, float]] = {
-    "name": ("vehicle", "name", 1.0),
-    "mass": ("vehicle", "mass_kg", 1.0),
-    "drive": ("vehicle", "drive", 1.0),
-    "drag_coefficient": ("aero", "drag_coefficient", 1.0),
-    "frontal_area": ("aero", "frontal_area_m2", 1.0),
-    "air_density": ("aero", "air_density_kg_m3", 1.0),
-    "friction_coefficient": ("tyres", "friction_coefficient", 1.0),
-    "wheel_radius": ("tyres", "rolling_radius_m", 1.0),
-    "rolling_resistance_u0": ("tyres", "rolling_resistance_u0", 1.0),
-    "rolling_resistance_u1": ("tyres", "rolling_resistance_u1_s2_m2", 1.0),
-    "driveline_efficiency": ("powertrain", "driveline_efficiency", 1.0),
-    "final_drive_ratio": ("powertrain", "final_drive_ratio", 1.0),
-    "gear_ratios": ("powertrain", "gear_ratios", 1.0),
-    "engine_speed_table": ("powertrain", "engine_speed_rpm", 1.0 / RPM),
-    "engine_torque_table": ("powertrain", "engine_torque_nm", 1.0),
-    "rev_limit": ("powertrain", "rev_limit_rpm", 1.0 / RPM),
-    "shift_speed": ("powertrain", "shift_rpm", 1.0 / RPM),
-    "max_brake_force": ("brakes", "max_force_n", 1.0),
-    "engine_displacement": ("powertrain", "displacement_l", 1000.0),   # litres per m^3
-    "cg_height": ("chassis", "cg_height_m", 1.0),
-    "wheelbase": ("chassis", "wheelbase_m", 1.0),
-    "front_weight_fraction": ("chassis", "front_weight_fraction", 1.0),
-}
+    f.name: (f.section, f.key, f.file_scale) for f in FIELDS if f.section is not None}
 _SECTIONS = ("vehicle", "aero", "tyres", "powertrain", "brakes", "chassis", "effects")
 _OPTIONAL_SECTIONS = ("chassis", "effects")
 _STRING_FIELDS = ("name", "drive")

@@ -5,44 +5,24 @@ value of an effect's parameter that is not given, and :func:`_resolve`, which tu
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 
 import numpy as np
 
 from lapsim.errors import VehicleError
-from lapsim.model import EFFECT_LIMITS, EFFECT_PARAMETERS  # one table of effects and their bounds
+from lapsim.model import EFFECT_LIMITS, EFFECT_PARAMETERS, EFFECTS, FIELDS   # the one parameter table
 
 __all__ = ["EFFECT_PARAMETERS", "FLOAT_FIELDS"]
 
-#: Float fields of ``Vehicle`` that ``params`` may override.
-FLOAT_FIELDS = (
-    "mass", "drag_coefficient", "frontal_area", "air_density", "friction_coefficient",
-    "wheel_radius", "rolling_resistance_u0", "rolling_resistance_u1", "driveline_efficiency",
-    "final_drive_ratio", "rev_limit", "shift_speed", "max_brake_force", "gravity",
-)
-_POSITIVE = ("mass", "frontal_area", "air_density", "friction_coefficient", "wheel_radius",
-             "final_drive_ratio", "rev_limit", "shift_speed", "max_brake_force", "gravity")
-_NON_NEGATIVE = ("drag_coefficient", "rolling_resistance_u0", "rolling_resistance_u1")
+#: Float fields of ``Vehicle`` that ``params`` may override, and their sign constraints.
+FLOAT_FIELDS = tuple(f.name for f in FIELDS if f.per_sample)
+_POSITIVE = tuple(f.name for f in FIELDS if f.per_sample and f.sign == "> 0")
+_NON_NEGATIVE = tuple(f.name for f in FIELDS if f.per_sample and f.sign == ">= 0")
 
-# Value of a parameter when its effect is on but the parameter is not given.
-_NEUTRAL = {
-    "downforce.cl_a_m2": 0.0,
-    "cornering_drag.cornering_stiffness_n_per_rad": math.inf,
-    "grade.elevation_scale": 1.0,
-    "rotating_inertia.engine_inertia_kg_m2": 0.0,
-    "rotating_inertia.wheel_inertia_kg_m2": 0.0,
-    "wind.speed_m_s": 0.0,
-    "wind.direction_deg": 0.0,
-    "shift_time.shift_time_s": 0.0,
-    "power_loss.torque_scale": 1.0,
-    "friction_ellipse.exponent": 2.0,
-}
+# Value of a parameter when its effect is on but the parameter is not given ...
+_NEUTRAL = {row.key: float(row.neutral) for row in EFFECTS if isinstance(row.neutral, (int, float))}
 # ... and those whose neutral value is a field of the vehicle (per sample).
-_NEUTRAL_FIELD = {
-    "friction_ellipse.mu_braking": "friction_coefficient",
-    "friction_ellipse.mu_traction": "friction_coefficient",
-}
+_NEUTRAL_FIELD = {row.key: row.neutral for row in EFFECTS if isinstance(row.neutral, str)}
 
 
 def _fail(key: str, problem: str) -> VehicleError:
