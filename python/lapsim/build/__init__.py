@@ -8,6 +8,8 @@ names is first used, so that running FMUs never needs it.
 
 import importlib
 
+from lapsim.errors import BuildError
+
 from ._sources import (
     DEFAULT_MODEL,
     EXTENDED_MODEL,
@@ -42,8 +44,6 @@ def __getattr__(name):
         try:
             module = importlib.import_module(f"{__name__}.{_COMPILER[name]}")
         except ImportError as error:
-            from lapsim.errors import BuildError
-
             raise BuildError(f"building FMUs needs the build extra ({error.name} is not installed): "
                              "pip install -e '.[build]'") from None
         return getattr(module, name)

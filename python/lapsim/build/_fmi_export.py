@@ -22,6 +22,8 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
+import fmpy
+
 from lapsim.errors import BuildError
 
 RUNTIME_DIR = Path(__file__).resolve().parents[1] / "data" / "fmi"
@@ -166,8 +168,6 @@ def model_header(variables: list[Variable], counts: dict, sizes: dict, token: st
 
 def compile_binaries(exported: ExportedModel, targets, work: Path) -> dict[str, bytes]:
     """Compile the shared objects once and link one shared library per FMI version."""
-    import fmpy
-
     if shutil.which("gcc") is None:
         raise BuildError("gcc is not on PATH: it is needed to compile the FMU")
     include = Path(fmpy.__file__).parent / "c-code"

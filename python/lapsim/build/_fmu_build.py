@@ -28,6 +28,9 @@ from pathlib import Path
 from lapsim import __version__
 from lapsim._io import atomic_write_bytes
 from lapsim.errors import BuildError
+from lapsim.build._causalize import causalize
+from lapsim.build._fmi_export import (ExportedModel, compile_binaries, export_model, instantiation_token, model_header,
+                                      target_for)
 from lapsim.build._modelica import flatten
 from lapsim.build._sources import (  # noqa: F401 (re-exported)
     DEFAULT_MODEL,
@@ -111,8 +114,6 @@ def build_fmus(
     library = Path(library)
     if outputs is None:
         outputs = {v: default_fmu_path(model_name, v) for v in FMI_VERSIONS}
-    from lapsim.build._fmi_export import target_for
-
     targets = [target_for(v) for v in outputs]
     if backend not in ("auto", "omc", "casadi"):
         raise BuildError(f"unknown build backend {backend!r}: use auto, omc or casadi")
@@ -180,9 +181,6 @@ def generation_date() -> str | None:
 def _build_with_casadi(model_name: str, library: Path, targets) -> dict[str, dict[str, bytes]]:
     import casadi as ca
     import pymoca
-
-    from lapsim.build._causalize import causalize
-    from lapsim.build._fmi_export import ExportedModel, compile_binaries, export_model, instantiation_token, model_header
 
     model = causalize(flatten(model_name, library))
     identifier = fmu_identifier(model_name)
