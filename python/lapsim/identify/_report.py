@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 import pandas as pd
+from matplotlib import colormaps
 
 from lapsim.units import G0, KMH, RPM
 from lapsim.reporting import html_report, new_figure
@@ -30,7 +31,6 @@ from lapsim.model import dumps_toml, vehicle_to_dict
 
 
 def _cmap(n):
-    from matplotlib import colormaps
     cmap = colormaps["viridis"]
     return [cmap(0.1 + 0.8 * k / max(1, n - 1)) for k in range(max(n, 1))]
 

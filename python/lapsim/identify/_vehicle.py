@@ -99,6 +99,7 @@ from lapsim.identify._fits import (
 )
 from lapsim.identify._grip import BrakeFit, GripFit, fit_brakes, fit_grip
 from lapsim.identify._samples import Samples, prepare_samples
+from lapsim.logs import Lap, Log, read_log, select_lap
 from lapsim.model import EXAMPLE_VEHICLE, MASS_RANGE_KG, MAX_GEARS, MAX_TABLE_POINTS, Vehicle, load_vehicle
 from lapsim.units import G0, KMH, RPM
 
@@ -240,9 +241,6 @@ def _check_mass(mass) -> float:
 
 
 def _data_frame(data) -> tuple[pd.DataFrame, str]:
-    from lapsim.logs import Lap
-    from lapsim.logs import Log
-
     if isinstance(data, Log):
         return data.channels, data.name
     if isinstance(data, Lap):
@@ -710,8 +708,6 @@ def identify_log(path, mass, *, drive: str | None = None,
                  final_drive: float | None = None) -> Identification:
     """Read a log (a path, or a Log already read) and identify the vehicle from the whole session
     (``lap="all"``), the fastest lap or lap N."""
-    from lapsim.logs import Log, read_log, select_lap
-
     mass = _check_mass(mass)
     base_vehicle = load_vehicle(base) if isinstance(base, (str, os.PathLike)) else base
     log = path if isinstance(path, Log) else read_log(path)
