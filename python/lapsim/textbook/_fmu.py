@@ -12,6 +12,9 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
+from fmpy import extract, read_model_description, simulate_fmu
+from fmpy.fmi2 import FMU2Model
+from fmpy.fmi3 import FMU3Model
 
 from ..build import default_fmu_path
 from ..errors import FmuError
@@ -22,8 +25,6 @@ class ExampleFmu:
     """One example FMU of the library, extracted once and checked against the Modelica sources."""
 
     def __init__(self, model_name: str, path: str | Path | None = None):
-        from fmpy import extract, read_model_description
-
         self.model_name = model_name
         self.path = Path(path) if path is not None else default_fmu_path(model_name)
         if not self.path.is_file():
@@ -51,8 +52,6 @@ class ExampleFmu:
                  output_interval: float | None = None, relative_tolerance: float = 1e-8,
                  outputs: Sequence[str] | None = None) -> np.ndarray:
         """Simulate with fmpy (CVODE); returns fmpy's structured array (``time`` and the outputs)."""
-        from fmpy import simulate_fmu
-
         start_values = dict(start_values or {})
         self._check_names(list(start_values) + list(outputs or []))
         return simulate_fmu(
@@ -67,9 +66,6 @@ class ExampleFmu:
         The textbook models are linear, so a central difference is exact up to rounding for
         any step. Rows and columns follow :attr:`state_names`.
         """
-        from fmpy.fmi2 import FMU2Model
-        from fmpy.fmi3 import FMU3Model
-
         parameters = dict(parameters or {})
         self._check_names(parameters)
         md = self.description
