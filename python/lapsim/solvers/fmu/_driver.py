@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -24,10 +23,8 @@ from lapsim.build import EXTENDED_MODEL, default_fmu_path
 from lapsim.errors import LapsimError
 from lapsim.model import best_gear, select_gear  # noqa: F401  (the driver's gear rule)
 from lapsim.solvers.fmu._runtime import CarFmu, fmu_parameters
+from lapsim.solvers.qss import LapResult, solve_qss
 from lapsim.units import KMH, RPM
-
-if TYPE_CHECKING:
-    from lapsim.solvers.qss import LapResult
 
 CONTROL_STEP = 0.01  # s; the control loop runs at 100 Hz
 
@@ -121,8 +118,6 @@ def braking_curve(track, vehicle) -> np.ndarray:
     forward pass is grip-limited only; a real car at full throttle stays under it until it
     must brake, which is when the driver starts to follow it.
     """
-    from lapsim.solvers.qss import solve_qss
-
     effects = {k: v for k, v in vehicle.effects.items() if k not in _FORWARD_ONLY_EFFECTS}
     unlimited = vehicle.with_params(
         engine_torque_table=tuple(1e3 * t for t in vehicle.engine_torque_table), effects=effects
@@ -234,8 +229,6 @@ def drive_lap(track, vehicle, fmu: CarFmu | None = None, *, v0: float | None = N
     falls behind ``max_time_factor`` times the quasi-steady lap's time to the same point
     (plus ``STUCK_TIME_MARGIN``): such a lap is a failure, never a result.
     """
-    from lapsim.solvers.qss import LapResult, solve_qss
-
     plan = _Plan(track, vehicle)
     extended = bool(vehicle.effects)
     if fmu is None:
@@ -344,8 +337,6 @@ def checked_fmu_lap(track, vehicle, fmu: CarFmu | None = None, *,
     (relative), and :class:`StuckLapError` when the driver gets stuck: a check that fails is
     reported as a failure, never as a figure.
     """
-    from lapsim.solvers.qss import solve_qss
-
     fmu_lap = drive_lap(track, vehicle, fmu)
     qss_lap = solve_qss(track, vehicle, v_start=None if track.closed else 0.0)
     difference = (fmu_lap.lap_time - qss_lap.lap_time) / qss_lap.lap_time

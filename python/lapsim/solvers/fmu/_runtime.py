@@ -16,10 +16,15 @@ import math
 import os
 import shutil
 import tempfile
+from ctypes import POINTER, byref, c_double, c_uint32
 from pathlib import Path
 from typing import Mapping
 
 import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Model, defaultCallbacks, fmi2Boolean, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmpy.fmi3 import FMU3Model, fmi3Boolean
+from fmpy.sundials import CVodeSolver
 
 from lapsim.build import LIBRARY_NAME, MODELICA_DIR, default_fmu_path, fmu_source_hash, source_hash
 from lapsim.errors import FmuError
@@ -83,8 +88,6 @@ class CarFmu:
     """An extracted lapsim FMU, ready to be instantiated many times."""
 
     def __init__(self, path: str | os.PathLike | None = None, check_current: bool = True):
-        from fmpy import extract, read_model_description
-
         self.path = Path(path) if path is not None else default_fmu_path()
         if not self.path.is_file():
             raise FmuError(f"FMU not found: {self.path}; build it with 'lapsim build-fmu'")
@@ -128,10 +131,6 @@ class Session:
 
     def __init__(self, car: CarFmu, parameters: dict, v0: float, s0: float, rtol: float, max_step: float,
                  integrator: str = "cvode"):
-        from fmpy.fmi2 import FMU2Model
-        from fmpy.fmi3 import FMU3Model
-        from fmpy.sundials import CVodeSolver
-
         unknown = sorted(set(parameters) - set(car.parameter_names))
         if unknown:
             raise FmuError(f"{car.path}: unknown FMU parameter(s) {', '.join(unknown)}")
@@ -197,8 +196,6 @@ class Session:
         if self.car.fmi3:
             self.fmu.instantiate(logMessage=lambda env, status, category, message: keep(message))
             return
-        from fmpy.fmi2 import defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-
         self._callbacks = fmi2CallbackFunctions()
         # FMI 2 messages are printf formats; lapsim's FMUs double a literal '%'
         self._callbacks.logger = fmi2CallbackLoggerTYPE(
@@ -209,11 +206,6 @@ class Session:
 
     def _init_fixed_step(self, nx: int) -> None:
         """Raw FMI entry points for the fixed-step loop (fmpy's wrappers cost more than the model)."""
-        from ctypes import POINTER, byref, c_double, c_uint32
-
-        from fmpy.fmi2 import fmi2Boolean
-        from fmpy.fmi3 import fmi3Boolean
-
         functions = self.fmu._functions
         prefix = "fmi3" if self.car.fmi3 else "fmi2"
         self._c = self.fmu.component
