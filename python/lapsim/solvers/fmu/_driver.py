@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from lapsim.model import EFFECTS  # the one parameter table
 from lapsim.model import GearRule, limiter_band  # the powertrain rule
 from lapsim.model import grip_coefficients, longitudinal_grip  # the grip rule
 from lapsim.build import EXTENDED_MODEL, default_fmu_path
@@ -78,15 +79,9 @@ def accelerate(car: CarFmu, vehicle, duration: float = 90.0, v0: float = 0.0) ->
 
 # --------------------------------------------------------------------------- lap driver
 
-# Vehicle effects that the ExtendedCar FMU carries as parameters: effect.param -> (FMU name, scale).
-_FMU_EFFECT_PARAMETERS = {
-    "downforce.cl_a_m2": ("lift_coefficient_area", 1.0),
-    "rotating_inertia.engine_inertia_kg_m2": ("engine_inertia", 1.0),
-    "rotating_inertia.wheel_inertia_kg_m2": ("wheel_inertia", 1.0),
-    "wind.speed_m_s": ("wind_speed", 1.0),
-    "wind.direction_deg": ("wind_direction", np.pi / 180.0),
-    "power_loss.torque_scale": ("torque_scale", 1.0),
-}
+# Vehicle effects that the ExtendedCar FMU carries as parameters (the one parameter table):
+# effect.param -> (FMU name, SI -> FMU conversion).
+_FMU_EFFECT_PARAMETERS = {row.key: row.fmu for row in EFFECTS if row.fmu is not None}
 
 
 def extended_parameters(vehicle) -> dict[str, float]:
@@ -96,10 +91,8 @@ def extended_parameters(vehicle) -> dict[str, float]:
         for name, value in params.items():
             key = f"{effect}.{name}"
             if key in _FMU_EFFECT_PARAMETERS:
-                fmu_name, scale = _FMU_EFFECT_PARAMETERS[key]
-                values[fmu_name] = float(value) * scale
-            elif key == "cornering_drag.cornering_stiffness_n_per_rad":
-                values["cornering_compliance"] = 1.0 / float(value)
+                fmu_name, convert = _FMU_EFFECT_PARAMETERS[key]
+                values[fmu_name] = convert(float(value))
     return values
 
 
