@@ -70,6 +70,20 @@ def _grip(p, flags, fz, fy, braking):
 
 
 @njit(cache=True, inline="always")   # numba-level inlining: no call or refcounts per step
+def _grip_capped(p, flags, fz, fy, braking, cap):
+    """``min(_grip(...), cap)`` for a cap >= 0 (engine or brake force); on the friction circle
+    without the square root when the cap lies inside it (most steps: 10 % of a plain lap)."""
+    if flags[F_ELLIPSE]:
+        g = _grip(p, flags, fz, fy, braking)
+        return g if g < cap else cap
+    fmax = p[MU] * fz
+    av2 = fmax * fmax - fy * fy
+    if cap * cap < av2 or cap < 0.0:
+        return cap
+    return math.sqrt(av2) if av2 > 0.0 else 0.0
+
+
+@njit(cache=True, inline="always")   # numba-level inlining: no call or refcounts per step
 def _resistance(p, flags, i, q, fy, Z0, FG, CH, SH):
     """(F_z, F_res) at point i and speed q: drag, rolling, grade, cornering drag."""
     if flags[F_GRADE]:
@@ -253,18 +267,18 @@ def _backward(p, flags, V, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, n, ds, i
         # stage 1 at point j, stage 2 at the middle of the step (track terms there: Xh[i])
         fy = MK[j] * q
         fz, fres = _resistance(p, flags, j, q, fy, Z0, FG, CH, SH)
-        fb = min(_grip(p, flags, fz, fy, True), fbmax)
+        fb = _grip_capped(p, flags, fz, fy, True, fbmax)
         qm = q + 0.5 * k2 * (fb + fres)
         if qm < Q_FLOOR:
             qm = Q_FLOOR
         for _ in range(MIDPOINT_PASSES - 1):
             fy = MKh[i] * qm
             fz, fres = _resistance(p, flags, i, qm, fy, Z0h, FGh, CHh, SHh)
-            fb = min(_grip(p, flags, fz, fy, True), fbmax)
+            fb = _grip_capped(p, flags, fz, fy, True, fbmax)
             qm = q + 0.5 * k2 * (fb + fres)
         fy = MKh[i] * qm
         fz, fres = _resistance(p, flags, i, qm, fy, Z0h, FGh, CHh, SHh)
-        fb = min(_grip(p, flags, fz, fy, True), fbmax)
+        fb = _grip_capped(p, flags, fz, fy, True, fbmax)
         qn = q + k2 * (fb + fres)
         if qn < Q_FLOOR:
             qn = Q_FLOOR
@@ -288,8 +302,7 @@ def _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2,
     ft = p[FSCALE] * table
     if flags[F_SHIFT]:
         ft = ft * (1.0 - cf)
-    avail = _grip(p, flags, fz, fy, False)
-    fx = ft if ft < avail else avail
+    fx = _grip_capped(p, flags, fz, fy, False, ft)
     if flags[F_ROT]:
         meff = p[MA] + p[MB] * gr2[gi]
     else:
