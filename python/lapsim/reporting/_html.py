@@ -35,16 +35,23 @@ import html
 import io
 import math
 import os
+from importlib.metadata import version
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
+from matplotlib import colormaps
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection
+from matplotlib.colors import TwoSlopeNorm
+from matplotlib.figure import Figure
 
 from lapsim._io import atomic_write_bytes, atomic_write_text
 from lapsim.errors import LapsimError
 from lapsim.units import G0, KMH, RPM
 from lapsim.model import full_load_force  # noqa: F401  (the G-G envelope's traction side; re-exported)
+from lapsim.model import local_tangent_plane
 
 DPI = 110
 
@@ -66,22 +73,15 @@ p.note { color: #555; font-size: .92em; }
 
 
 # ============================================================================ generic output
-def _figure_class():
-    from matplotlib.figure import Figure  # lazy: matplotlib is slow to import
-    return Figure
-
-
 def new_figure(figsize=(10, 6), **kwargs):
     """A matplotlib Figure with the Agg canvas attached (no pyplot)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    fig = _figure_class()(figsize=figsize, **kwargs)
+    fig = Figure(figsize=figsize, **kwargs)
     FigureCanvasAgg(fig)
     return fig
 
 
 def figure_png(fig, *, dpi: int = DPI) -> bytes:
     """PNG bytes of a matplotlib figure (rendered with Agg)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
     if not isinstance(fig.canvas, FigureCanvasAgg):
         FigureCanvasAgg(fig)
     buf = io.BytesIO()
@@ -137,7 +137,7 @@ def _render(content: Any, heading: str) -> str:
         return ""
     if isinstance(content, str):
         return content
-    if isinstance(content, _figure_class()):
+    if isinstance(content, Figure):
         data = base64.b64encode(figure_png(content)).decode("ascii")
         return f'<img alt="{html.escape(heading)}" src="data:image/png;base64,{data}">'
     if isinstance(content, pd.DataFrame):
@@ -171,7 +171,7 @@ def write_html(path: str | os.PathLike, text: str) -> Path:
 
 # ============================================================================ figures
 def _markers(distance, speed):
-    from lapsim.analysis import braking_points_and_apexes
+    from lapsim.analysis import braking_points_and_apexes  # here: lapsim.analysis imports lapsim.reporting
     return braking_points_and_apexes(np.asarray(distance), np.asarray(speed))
 
 
@@ -229,7 +229,6 @@ def _path_xy(comparison, track=None):
     if "latitude" in a and "longitude" in a:
         lat, lon = a["latitude"].to_numpy(), a["longitude"].to_numpy()
         if np.isfinite(lat).all() and np.isfinite(lon).all():
-            from lapsim.model import local_tangent_plane
             x, y = local_tangent_plane(lat, lon)
             return np.asarray(x), np.asarray(y), "logged GPS (tangent plane)"
     if track is not None and getattr(track, "x", None) is not None and getattr(track, "y", None) is not None:
@@ -246,9 +245,6 @@ def _path_xy(comparison, track=None):
 
 def track_map_figure(comparison, track=None, *, markers: bool = True):
     """Paper Fig. 7 (a): the path coloured by the speed residual (simulated - measured, km/h)."""
-    from matplotlib.collections import LineCollection
-    from matplotlib.colors import TwoSlopeNorm
-
     got = _path_xy(comparison, track)
     if got is None:
         raise LapsimError("report: no positions for a track map (no GPS in the log and no track x, y)")
@@ -328,7 +324,6 @@ def gg_figure(lap, vehicle, *, bands: int = 4):
     if ok.sum() < 3:
         raise LapsimError("report: too few valid lat_acc / lon_acc samples for a G-G diagram")
     ay, ax_, v = ay[ok], ax_[ok], v[ok]
-    from matplotlib import colormaps
     cmap = colormaps["viridis"]
     lo, hi = float(v.min()), float(v.max())
     edges = np.linspace(lo, hi, bands + 1) if hi > lo else np.array([lo, lo + 1.0])
@@ -460,7 +455,6 @@ def compare_report_html(comparison, lap, track=None, vehicle=None, *, title: str
         run.setdefault("track grid step [m]", float(track.ds))
     run.setdefault("lap", getattr(lap, "number", "?"))
     try:
-        from importlib.metadata import version
         run.setdefault("lapsim version", version("lapsim"))
     except Exception:  # noqa: BLE001 - not installed as a distribution: leave it out
         pass
