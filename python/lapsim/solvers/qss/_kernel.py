@@ -20,7 +20,7 @@ bundled circuit).  Only :func:`lap` and the batch drivers allocate.
 
 Both passes use the explicit midpoint rule (second order in ``ds``): the braking step from
 point j back to i evaluates the deceleration at the half step.  Work arrays are allocated per
-call and per sample: no state is kept between calls.
+call (one set per thread of a batch, reused by its samples): no state is kept between calls.
 """
 
 from __future__ import annotations
@@ -395,38 +395,55 @@ def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, 
     return False, (gprev, rem, clipped)
 
 
+#: rows of a lap's work array (see :func:`workspace`)
+(W_MK, W_MKH, W_Z0, W_FG, W_Z0H, W_FGH, W_CHH, W_SHH, W_CEIL, W_REM) = range(10)
+N_WORK = 10
+
+
 @njit(cache=True)
-def _halves(x, closed):
-    """Mean of each point and the next (wrapping on a closed lap; the last point kept open)."""
+def workspace(n):
+    """The work arrays of a lap on n points: (W, CL), W (N_WORK, n) floats, CL n booleans.
+
+    One per thread in a batch, reused from sample to sample: a lap allocates nothing (an
+    allocation per sample in every thread was the batch's contention)."""
+    return np.empty((N_WORK, n)), np.empty(n, dtype=np.bool_)
+
+
+@njit(cache=True)
+def _halves_into(x, closed, out):
+    """Mean of each point and the next into ``out`` (wrapping on a closed lap; the last point
+    kept open)."""
     n = x.size
-    out = np.empty(n)
     for i in range(n - 1):
         out[i] = 0.5 * (x[i] + x[i + 1])
     out[n - 1] = 0.5 * (x[n - 1] + x[0]) if closed else x[n - 1]
-    return out
 
 
 @njit(cache=True)
-def lap(p, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2, V, GP):
+def lap(p, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2, V, GP,
+        W, CL):
     """One lap of the sample with parameters ``p``: fills V (q at every point) and GP (engaged
-    gear index, with shift_time), returns the lap time."""
+    gear index, with shift_time), returns the lap time.  ``W``, ``CL``: its work arrays
+    (:func:`workspace`)."""
     n = absk.size
     m = p[M]
-    MK = m * absk
+    MK, MKh = W[W_MK], W[W_MKH]
+    for i in range(n):
+        MK[i] = m * absk[i]
+        MKh[i] = m * absk_h[i]          # track terms in the middle of each step (midpoint stages)
+    Z0, FG, Z0h, FGh = W[W_Z0], W[W_FG], W[W_Z0H], W[W_FGH]
     if flags[F_GRADE]:
-        t = p[GSCALE] * grade
-        c = 1.0 / np.sqrt(1.0 + t * t)
-        Z0 = p[MG] * c
-        FG = p[MG] * (t * c)
-    else:
-        Z0 = np.empty(0)
-        FG = np.empty(0)
-    # track terms in the middle of each step i -> i + 1 (the midpoint stages)
-    MKh = m * absk_h
-    Z0h = _halves(Z0, closed) if flags[F_GRADE] else Z0
-    FGh = _halves(FG, closed) if flags[F_GRADE] else FG
-    CHh = _halves(CH, closed) if flags[F_WIND] else CH
-    SHh = _halves(SH, closed) if flags[F_WIND] else SH
+        for i in range(n):
+            t = p[GSCALE] * grade[i]
+            c = 1.0 / math.sqrt(1.0 + t * t)
+            Z0[i] = p[MG] * c
+            FG[i] = p[MG] * (t * c)
+        _halves_into(Z0, closed, Z0h)
+        _halves_into(FG, closed, FGh)
+    CHh, SHh = W[W_CHH], W[W_SHH]
+    if flags[F_WIND]:
+        _halves_into(CH, closed, CHh)
+        _halves_into(SH, closed, SHh)
     # 1. corner limits
     for i in range(n):
         z0 = Z0[i] if flags[F_GRADE] else p[MG]
@@ -447,14 +464,12 @@ def lap(p, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds,
         _backward(p, flags, V, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, n, ds, n - 2, V[n - 1], False)
     # 3. acceleration pass
     shift = flags[F_SHIFT]
+    CEIL, REM = W[W_CEIL], W[W_REM]
     if shift:
-        CEIL = V.copy()
-        REM = np.zeros(n)
-        CL = np.ones(n, dtype=np.bool_)
-    else:
-        CEIL = np.empty(0)
-        REM = np.empty(0)
-        CL = np.empty(0, dtype=np.bool_)
+        for i in range(n):
+            CEIL[i] = V[i]
+            REM[i] = 0.0
+            CL[i] = True
     if closed:
         # start at the slowest point: the car is on its limit there, so the second lap that
         # makes the start speed consistent usually stops after a step or two
@@ -492,32 +507,36 @@ def lap(p, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds,
 
 
 @njit(cache=True)
-def _sample(k, P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
-            times, speed, keep_speed):
-    """:func:`lap` of row k of P into times[k] (and speed[k] if keep_speed), own work arrays."""
+def _samples(first, step, P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2,
+             v_end2, times, speed, keep_speed):
+    """:func:`lap` of rows first, first + step, ... of P into times (and speed if keep_speed),
+    with one set of work arrays for all of them."""
     n = absk.size
     V = np.empty(n)
     GP = np.zeros(n if flags[F_SHIFT] else 0, dtype=np.int64)
-    times[k] = lap(P[k], flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed,
-                   v_start2, v_end2, V, GP)
-    if keep_speed:
-        for i in range(n):
-            speed[k, i] = math.sqrt(V[i])
+    W, CL = workspace(n)
+    for k in range(first, P.shape[0], step):
+        times[k] = lap(P[k], flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed,
+                       v_start2, v_end2, V, GP, W, CL)
+        if keep_speed:
+            for i in range(n):
+                speed[k, i] = math.sqrt(V[i])
 
 
 @njit(cache=True, parallel=True)
 def batch(P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
-          times, speed, keep_speed):
-    """:func:`lap` for every row of P (prange over samples); speed (N, n) filled if keep_speed."""
-    for k in prange(P.shape[0]):
-        _sample(k, P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
-                times, speed, keep_speed)
+          times, speed, keep_speed, threads):
+    """:func:`lap` for every row of P (prange over interleaved shares of the samples, one per
+    thread); speed (N, n) filled if keep_speed."""
+    shares = max(1, min(P.shape[0], threads))
+    for c in prange(shares):
+        _samples(c, shares, P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed,
+                 v_start2, v_end2, times, speed, keep_speed)
 
 
 @njit(cache=True)
 def batch_serial(P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
                  times, speed, keep_speed):
     """:func:`batch` on one thread (inside worker processes: no threading layer after a fork)."""
-    for k in range(P.shape[0]):
-        _sample(k, P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
-                times, speed, keep_speed)
+    _samples(0, 1, P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
+             times, speed, keep_speed)

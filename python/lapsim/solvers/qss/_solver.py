@@ -678,7 +678,7 @@ def _run(track, vehicle, params, return_speed, workers, v_start, v_end):
         previous = numba.get_num_threads()
         numba.set_num_threads(threads)
         try:
-            _kernel.batch(P, flags, *arrays, v_start2, v_end2, times, speed, return_speed)
+            _kernel.batch(P, flags, *arrays, v_start2, v_end2, times, speed, return_speed, threads)
         finally:
             numba.set_num_threads(previous)
     return times, (speed if return_speed else None)
@@ -708,6 +708,6 @@ def solve_qss(track, vehicle, *, v_start: float | None = None, v_end: float | No
     P, flags, arrays = _kernel_inputs(su)
     V = np.empty(su.n)
     GP = np.zeros(su.n if su.shift else 0, dtype=np.int64)
-    lap_time = _kernel.lap(P[0], flags, *arrays, *_boundaries(v_start, v_end), V, GP)
+    lap_time = _kernel.lap(P[0], flags, *arrays, *_boundaries(v_start, v_end), V, GP, *_kernel.workspace(su.n))
     engaged = GP if su.shift else None
     return LapResult(lap_time=float(lap_time), builder=lambda: _table(su, V, engaged), method="qss")
