@@ -63,8 +63,11 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from lapsim.errors import LapsimError
+from lapsim.model import EXAMPLE_TRACK
+from lapsim.solvers.qss import qss_batch, solve_qss
 from lapsim.units import G0, KMH
 
+from ._compare import measured_on_grid
 from ._corners import find_corners, trace_measures
 
 SLOW_KMH = 100.0            # corner classes by apex speed
@@ -88,8 +91,6 @@ FEATURES = (("phases", "full_throttle_share", 0.05), ("phases", "braking_share",
 
 def known_circuits() -> list[Path]:
     """The circuit files bundled with lapsim (the first "known" circuits)."""
-    from lapsim.model import EXAMPLE_TRACK
-
     return [Path(EXAMPLE_TRACK)]
 
 
@@ -123,8 +124,6 @@ def simulated_trace(track, result) -> LapTrace:
 
 def logged_trace(lap, track) -> LapTrace:
     """The LapTrace of a logged lap on ``track`` (its distance scaled to the track, 3 % at most)."""
-    from ._compare import measured_on_grid
-
     data = lap.data
     if "throttle" not in data:
         raise LapsimError(f"circuit: lap {lap.number} has no throttle channel for the full-throttle share "
@@ -164,7 +163,6 @@ def _decel(v: np.ndarray, ds: float, closed: bool) -> np.ndarray:
 def lap_time_sensitivity(track, vehicle, *, step: float = SENSITIVITY_STEP) -> dict:
     """Elasticities d ln T / d ln p of the QSS lap time for mu, CdA, mass, power (module doc)."""
     from lapsim.calibrate import coded_design  # lazy: calibrate builds on analysis
-    from lapsim.solvers.qss import qss_batch
 
     if not (math.isfinite(step) and 0 < step < 1):
         raise LapsimError(f"circuit: the sensitivity step must be in (0, 1) (got {step!r})")
@@ -297,8 +295,6 @@ def circuit_fingerprint(track, vehicle, *, lap=None, name: str = "") -> dict:
     simulated one under ``"simulated"`` (circuits are matched on simulated laps, see
     :func:`closest_known`).
     """
-    from lapsim.solvers.qss import solve_qss
-
     simulated = fingerprint(simulated_trace(track, solve_qss(track, vehicle)), track, vehicle, name=name)
     if lap is None:
         return simulated

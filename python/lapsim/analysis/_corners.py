@@ -69,6 +69,7 @@ corner is the lap with the shortest time in the segment, and the sum of those ti
 
 from __future__ import annotations
 
+import html as html_module
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -77,8 +78,14 @@ from typing import Sequence
 
 import numpy as np
 import pandas as pd
+from matplotlib.collections import LineCollection
+from matplotlib.colors import TwoSlopeNorm
+from scipy.ndimage import maximum_filter1d
+from scipy.signal import find_peaks
 
 from lapsim.errors import LapsimError
+from lapsim.model import local_tangent_plane
+from lapsim.reporting import html_report, new_figure
 from lapsim.units import KMH
 
 from ._compare import compare_lap
@@ -143,9 +150,6 @@ def find_corners(distance, speed, curvature, *, closed: bool = True, min_drop_km
     points of the lap: for a closed lap leave out the point at ``s = L`` (it is point 0).
     Returns the apex and exit indices; a lap without a corner gives an empty result.
     """
-    from scipy.ndimage import maximum_filter1d
-    from scipy.signal import find_peaks
-
     x, v, kappa = _check_trace(distance, speed, curvature)
     if not (math.isfinite(min_drop_kmh) and min_drop_kmh > 0 and max_radius_m > 0 and curvature_window_m >= 0
             and 0 < exit_recovery < 1):
@@ -340,8 +344,6 @@ def _lap_grid(comparison, track, closed: bool):
 
 def _gps_xy(comparison, n: int, origin: tuple[float, float] | None):
     """East, north [m] of a compared lap's first n grid points from its logged GPS, or None."""
-    from lapsim.model import local_tangent_plane
-
     a = comparison.aligned
     if "latitude" not in a or "longitude" not in a or origin is None:
         return None
@@ -512,11 +514,6 @@ def _label(row) -> str:
 def corner_map_figure(report: CornerReport, track):
     """The track with the reference lap's corner segments coloured by the time delta (sim - meas)
     and the corners numbered at their apexes."""
-    from matplotlib.collections import LineCollection
-    from matplotlib.colors import TwoSlopeNorm
-
-    from lapsim.reporting import new_figure
-
     lc = report.reference_lap
     a = lc.comparison.aligned
     x_all = a["distance"].to_numpy(float)[:lc.zones.n]
@@ -562,8 +559,6 @@ def corner_map_figure(report: CornerReport, track):
 def corner_traces_figure(report: CornerReport, *, columns: int = 4):
     """Per corner of the reference lap: measured and simulated speed over its segment, with the
     braking points (v), apexes (^) of both traces."""
-    from lapsim.reporting import new_figure
-
     lc = report.reference_lap
     count = max(len(lc.zones), 1)
     rows = -(-count // columns)
@@ -616,10 +611,6 @@ def corners_html(report: CornerReport, track, *, title: str, parameters: dict | 
 
     ``map_figure``: the :func:`corner_map_figure` of the report if it is drawn already.
     """
-    import html as html_module
-
-    from lapsim.reporting import html_report
-
     lc = report.reference_lap
     intro = (f"<p>Lap {lc.lap}: measured {lc.lap_time_measured:.3f} s, simulated {lc.lap_time_simulated:.3f} s "
              f"({len(lc.zones)} corners).  Each segment runs from the previous corner's exit to this "

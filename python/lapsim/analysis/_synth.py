@@ -30,6 +30,9 @@ import numpy as np
 import pandas as pd
 
 from lapsim.errors import LapsimError
+from lapsim.logs import write_aim_csv, write_motec_csv
+from lapsim.model import latlon_from_tangent_plane, with_grip_scaled
+from lapsim.solvers.fmu import drive_lap
 from lapsim.units import G0, KMH, RPM
 
 BRAKE_PRESSURE_AT_MAX_FORCE = 80e5  # Pa; the synthetic brake system's gain
@@ -148,9 +151,6 @@ def synthesize(track, vehicle, *, laps: int = 3, seed: int = 0, sensors: SensorM
                origin: tuple[float, float] = (35.37, 138.93), base_altitude_m: float = 600.0,
                sample_rate_hz: float = 20.0, accel_rate_hz: float = 25.0, fmu=None) -> SyntheticSession:
     """Drive ``laps`` flying laps of ``track`` with ``vehicle`` and sample them like a logger."""
-    from lapsim.solvers.fmu import drive_lap
-    from lapsim.model import latlon_from_tangent_plane, with_grip_scaled
-
     if not (isinstance(laps, int) and laps >= 1):
         raise LapsimError(f"laps must be a whole number >= 1 (got {laps!r})")
     if not track.closed:
@@ -252,8 +252,6 @@ def synthesize(track, vehicle, *, laps: int = 3, seed: int = 0, sensors: SensorM
 
 
 def write_synthetic_log(path: str | os.PathLike, session: SyntheticSession, fmt: str = "aim"):
-    from lapsim.logs import write_aim_csv, write_motec_csv
-
     if fmt == "aim":
         return write_aim_csv(path, session.channels, session.metadata)
     if fmt == "motec":
