@@ -34,6 +34,7 @@ Jacobian is one vectorised ``qss_batch`` call); the FMU runs only for the final 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import shutil
 import tempfile
@@ -43,9 +44,11 @@ from pathlib import Path
 import numpy as np
 
 from lapsim.analysis import compare_lap, grip_envelope, measured_on_grid, speed_band_edges, weighted_rmse
+from lapsim.build import LIBRARY_NAME, MODELICA_DIR
 from lapsim.calibrate import _lsq as lsq
 from lapsim.errors import LapsimError
 from lapsim.model import EFFECT_PARAMETERS
+from lapsim.solvers.fmu import CarFmu, checked_fmu_lap, extended_parameters
 from lapsim.solvers.qss import qss_batch, solve_qss
 from lapsim.units import KMH
 
@@ -640,9 +643,6 @@ def _sector_folds(lap, track, folds: int = 3):
 
 def _fmu_check(track, base_vehicle, extended_vehicle, laps, variant_path) -> tuple[dict, Path | None]:
     """Driver lap through the FMU before (base) and after (extended), against the held-out laps."""
-    from lapsim.solvers.fmu import CarFmu
-    from lapsim.solvers.fmu import checked_fmu_lap
-
     variant = None
     fmu = None
     if variant_path is not None:
@@ -676,8 +676,6 @@ def _fmu_check(track, base_vehicle, extended_vehicle, laps, variant_path) -> tup
 
 # vehicle -> Modelica modifiers of LapSim.Vehicles.ExtendedCar
 def _modifiers(vehicle) -> list[str]:
-    from lapsim.solvers.fmu import extended_parameters
-
     values = extended_parameters(vehicle)
     arrays: dict[str, list[float]] = {}
     scalars = []
@@ -692,8 +690,7 @@ def _modifiers(vehicle) -> list[str]:
 
 def build_variant_fmu(vehicle, output) -> Path:
     """ExtendedCar with ``vehicle`` (its effects included) as the FMU's default values."""
-    from lapsim.build import build_fmu
-    from lapsim.build import LIBRARY_NAME, MODELICA_DIR
+    from lapsim.build import build_fmu  # here: the build extra (pymoca, casadi) only for a variant FMU
 
     with tempfile.TemporaryDirectory(prefix="lapsim-variant-") as work:
         library = Path(work) / LIBRARY_NAME
@@ -714,8 +711,6 @@ def build_variant_fmu(vehicle, output) -> Path:
 
 def track_with_log_elevation(track, lap, smoothing_m: float = 50.0):
     """The track with the lap's logged altitude as its elevation profile, when it has none."""
-    import dataclasses
-
     if track.elevation is not None or "altitude" not in lap.data:
         return track
     distance = lap.data["distance"].to_numpy(float)

@@ -4,8 +4,11 @@ envelope by speed band, the HTML page."""
 from __future__ import annotations
 
 
+import pandas as pd
+
 from lapsim.calibrate._diagnose import Diagnosis, Measured, _speeds, significant
 from lapsim.errors import LapsimError
+from lapsim.reporting import dataframe_table, gg_figure, html_report, mapping_table, new_figure, notes_list
 from lapsim.units import KMH
 
 
@@ -16,8 +19,6 @@ def cause_label(cause) -> str:
 
 def candidates_figure(diagnosis: Diagnosis):
     """Held-out RMSE of the base model, of every candidate alone and of each forward-selection step."""
-    from lapsim.reporting import new_figure
-
     fig = new_figure(figsize=(9, 4.5))
     ax = fig.add_subplot(111)
     chosen = set(diagnosis.causes)
@@ -45,8 +46,6 @@ def candidates_figure(diagnosis: Diagnosis):
 
 def residual_figure(track, measured: Measured, before, after, cause):
     """Speed residual along the lap, base model against the extended model."""
-    from lapsim.reporting import new_figure
-
     fig = new_figure(figsize=(11, 3.8))
     ax = fig.add_subplot(111)
     ax.axhline(0, color="black", lw=0.8)
@@ -61,10 +60,6 @@ def residual_figure(track, measured: Measured, before, after, cause):
 
 def envelope_figure(diagnosis: Diagnosis):
     """Lateral, braking and traction envelope by speed band: the log against the models."""
-    import pandas as pd
-
-    from lapsim.reporting import new_figure
-
     frame = pd.DataFrame(diagnosis.envelope)
     fig = new_figure(figsize=(11, 3.8))
     styles = {"log": dict(color="black", marker="o", lw=2), "base": dict(color="0.55", marker="s", ls="--"),
@@ -85,8 +80,6 @@ def envelope_figure(diagnosis: Diagnosis):
 
 
 def _envelope_table(diagnosis: Diagnosis):
-    import pandas as pd
-
     frame = pd.DataFrame(diagnosis.envelope)
     wide = frame.pivot_table(index=["v_low_kmh", "v_high_kmh"], columns="source",
                              values=["lateral_g", "braking_g", "traction_g"], sort=False)
@@ -101,9 +94,6 @@ def _envelope_table(diagnosis: Diagnosis):
 def diagnosis_html(diagnosis: Diagnosis, track, measured: Measured, title: str, notes=()) -> str:
     """The diagnosis report; ``notes``: the warnings and data repairs said while reading the
     logs and building the circuit (the same lines as on stderr), in a "Data notes" section."""
-    from lapsim.reporting import dataframe_table, gg_figure, html_report, mapping_table, notes_list
-    import pandas as pd
-
     summary = diagnosis.to_json()
     before = _speeds(track, diagnosis.base.vehicle, {})[0]
     after = _speeds(track, diagnosis.extended_vehicle, {})[0]

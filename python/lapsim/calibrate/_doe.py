@@ -43,7 +43,9 @@ from typing import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
+from lapsim.calibrate._montecarlo import olhs_design
 from lapsim.errors import EstimationError
+from lapsim.reporting import new_figure
 from lapsim.units import KMH
 
 DEFAULT_RATIOS = (("drag_coefficient", "friction_coefficient"),
@@ -96,8 +98,6 @@ def coded_design(k: int, design: str = "olhs", n: int = 128, seed=0) -> np.ndarr
             raise EstimationError(f"design exploration: a full factorial takes 1 to {MAX_FACTORIAL} factors (got {k})")
         return np.array(list(itertools.product((-1.0, 1.0), repeat=k)))
     if design == "olhs":
-        from lapsim.calibrate._montecarlo import olhs_design
-
         minimum = 1 + 2 * k + k * (k - 1) // 2
         if n < minimum + 2:
             raise EstimationError(f"design exploration: {n} runs are too few for {k} factors "
@@ -189,8 +189,6 @@ def effects_from_runs(factors, ranges, design, coded, values, y, *, ratios=DEFAU
 
 def pareto_figure(exploration: Exploration, *, title: str | None = None):
     """Paper Fig. 5: signed effects as a Pareto chart (largest first) with the cumulative share."""
-    from lapsim.reporting import new_figure
-
     e = exploration.effects
     fig = new_figure(figsize=(10, max(3.5, 0.32 * len(e) + 1.5)))
     ax = fig.add_subplot(111)

@@ -59,9 +59,18 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
+import pandas as pd
 
+from lapsim.analysis import compare_lap, measured_on_grid, speed_rmse_batch
+from lapsim.calibrate import _doe as doe
 from lapsim.calibrate import _lsq as lsq
+from lapsim.calibrate._doe import pareto_figure, short
+from lapsim.calibrate._montecarlo import boundary_minimum, density_estimate, lower_boundary, run_monte_carlo
 from lapsim.errors import EstimationError, LapsimError
+from lapsim.model import vehicle_to_dict
+from lapsim.reporting import html_report, new_figure, speed_trace_figure
+from lapsim.solvers.fmu import checked_fmu_lap
+from lapsim.solvers.qss import EFFECT_PARAMETERS, FLOAT_FIELDS, qss_batch, solve_qss
 from lapsim.units import KMH
 
 ALIASES = {"cd": "drag_coefficient", "mu": "friction_coefficient", "eta": "driveline_efficiency",
@@ -89,12 +98,7 @@ def canonical_name(name: str) -> str:
 
 
 def _float_fields() -> tuple[str, ...]:
-    try:
-        from lapsim.solvers.qss import FLOAT_FIELDS
-        return tuple(FLOAT_FIELDS)
-    except ImportError:  # pragma: no cover
-        return ("mass", "drag_coefficient", "frontal_area", "air_density", "friction_coefficient",
-                "wheel_radius", "rolling_resistance_u0", "rolling_resistance_u1", "driveline_efficiency")
+    return tuple(FLOAT_FIELDS)
 
 
 def vehicle_value(vehicle, name: str) -> float | None:
@@ -109,10 +113,6 @@ def vehicle_value(vehicle, name: str) -> float | None:
 def check_param_names(names: Sequence[str]) -> list[str]:
     out: list[str] = []
     fields = _float_fields()
-    try:
-        from lapsim.solvers.qss import EFFECT_PARAMETERS
-    except ImportError:  # pragma: no cover
-        EFFECT_PARAMETERS = {}
     for raw in names:
         name = canonical_name(raw)
         if not name:
@@ -176,8 +176,6 @@ class Objective:
     """The cost of parameter sets against one logged lap on one track (see the module doc)."""
 
     def __init__(self, track, vehicle, lap):
-        from lapsim.analysis import measured_on_grid
-
         self.track = track
         self.vehicle = vehicle
         speed, weights = measured_on_grid(lap, track)
@@ -191,8 +189,6 @@ class Objective:
     def fingerprint(self) -> str:
         """SHA-256 of everything the costs depend on (track grid, vehicle, measured lap)."""
         if self._fp is None:
-            from lapsim.model import vehicle_to_dict
-
             h = hashlib.sha256()
             for a in (self.track.s, self.track.curvature, self.track.elevation, self.measured, self.weights):
                 if a is not None:
@@ -209,16 +205,12 @@ class Objective:
 
     def speeds(self, params: Mapping[str, Any], workers: int | None = None):
         """(lap_time (N,), speed (N, n_points)) of the QSS laps of N parameter sets."""
-        from lapsim.solvers.qss import qss_batch
-
         extra = {} if workers is None else {"workers": workers}
         res = qss_batch(self.track, self.vehicle, dict(params), return_speed=True, **extra)
         return np.asarray(res.lap_time, float), np.asarray(res.speed, float)
 
     def evaluate(self, params: Mapping[str, Any], workers: int | None = None):
         """(RMSE [m/s] (N,), lap time [s] (N,)) of N parameter sets."""
-        from lapsim.analysis import speed_rmse_batch
-
         lap_time, speed = self.speeds(params, workers)
         return speed_rmse_batch(speed, self.measured, self.weights), lap_time
 
@@ -335,8 +327,6 @@ def _snap(e: float) -> float:
 
 
 def _combination_name(names: Sequence[str], exponents: Sequence[float]) -> str:
-    from lapsim.calibrate._doe import short
-
     num, den = [], []
     for k, e in zip(names, exponents):
         if e == 0:
@@ -462,9 +452,6 @@ def calibrate(track, vehicle, lap, *, params: Sequence[str] | str = DEFAULT_PARA
               explore: bool = True, doe_design: str = "olhs", doe_runs: int = 128,
               log: Callable[[str], None] | None = None) -> Calibration:
     """Estimate ``params`` of ``vehicle`` from the logged ``lap`` on ``track`` (see the module doc)."""
-    from lapsim.calibrate import _doe as doe
-    from lapsim.calibrate._montecarlo import boundary_minimum, density_estimate, lower_boundary, run_monte_carlo
-
     say = log or (lambda _msg: None)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise EstimationError(f"--seed must be a whole number >= 0 (got {seed!r})")
@@ -557,15 +544,9 @@ def calibrate(track, vehicle, lap, *, params: Sequence[str] | str = DEFAULT_PARA
 # ============================================================================ train -> test
 def lap_check(track, vehicle, lap, method: str = "qss", *, ds: float = 1.0) -> dict:
     """Lap time error and speed RMSE of ``vehicle`` against ``lap`` (``compare.compare_lap``)."""
-    from lapsim.analysis import compare_lap
-
     if method == "fmu":
-        from lapsim.solvers.fmu import checked_fmu_lap
-
         simulated = checked_fmu_lap(track, vehicle)   # > 1 % from QSS: an error, not a figure
     else:
-        from lapsim.solvers.qss import solve_qss
-
         simulated = solve_qss(track, vehicle)
     m = compare_lap(lap, simulated, ds=ds, track_length=track.length).metrics
     return {k: m[k] for k in ("lap_time_measured_s", "lap_time_simulated_s", "lap_time_error_pct",
@@ -647,9 +628,6 @@ def result_json(cal: Calibration, checks: dict | None = None, *, inputs: Mapping
 def error_cloud_figure(cal: Calibration):
     """Paper Fig. 6: error vs each parameter, grey circles sized by the sample density, the lower
     boundary dashed, the boundary minimum, the best sample and the refined estimate marked."""
-    from lapsim.calibrate._doe import short
-    from lapsim.reporting import new_figure
-
     mc = cal.monte_carlo
     p = len(cal.names)
     fig = new_figure(figsize=(5.2 * p, 4.4))
@@ -691,9 +669,6 @@ def error_cloud_figure(cal: Calibration):
 
 def tradeoff_figure(cal: Calibration, trade: dict):
     """The best 10 % of the samples of a trading pair, coloured by error, with the identified combination."""
-    from lapsim.calibrate._doe import short
-    from lapsim.reporting import new_figure
-
     a, b = trade["parameters"][:2]
     ia, ib = cal.names.index(a), cal.names.index(b)
     mc = cal.monte_carlo
@@ -722,11 +697,6 @@ def tradeoff_figure(cal: Calibration, trade: dict):
 def report_html(cal: Calibration, doc: dict, *, comparison=None, title: str | None = None,
                 parameters: Mapping | None = None) -> str:
     """Self-contained HTML: estimates, Fig. 6 cloud, Fig. 5 Pareto, trade-offs, checks, speed trace."""
-    import pandas as pd
-
-    from lapsim.calibrate._doe import pareto_figure
-    from lapsim.reporting import html_report, speed_trace_figure
-
     rows = []
     for k, e in doc["estimates"].items():
         rows.append({"parameter": k, "initial": e["initial"], "estimate": e["value"], "1-sigma": e["uncertainty"],

@@ -64,17 +64,26 @@ samples: where the small errors are dense.
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import hashlib
 import io
 import json
+import logging
 import math
+import multiprocessing as mp
 import os
 import sys
+import threading
+import warnings
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
+import scipy
+from scipy.stats import qmc
+from tqdm import tqdm
 
 from lapsim._io import atomic_write_bytes, atomic_write_text
 from lapsim.errors import EstimationError
@@ -118,10 +127,6 @@ def _cache_dir(cache_dir=None) -> Path | None:
 
 def _latinized_sobol(d: int, n: int, rng: np.random.Generator) -> np.ndarray:
     """(n, d) Latin Hypercube from the ranks of Owen-scrambled Sobol' points (see the module)."""
-    import warnings
-
-    from scipy.stats import qmc
-
     try:
         sobol = qmc.Sobol(d=d, scramble=True, rng=rng)
     except TypeError:  # scipy < 1.15 calls it seed
@@ -143,8 +148,6 @@ def unit_olhs(d: int, n: int, seed=0, *, cache_dir: str | os.PathLike | None = N
     one.  ``cache_dir`` overrides ``$LAPSIM_CACHE_DIR`` (default ``~/.cache/lapsim``; ``"off"``
     disables the cache).
     """
-    import scipy
-
     rng = np.random.default_rng(seed)
     state = json.dumps(rng.bit_generator.state, sort_keys=True, default=str)
     key = hashlib.sha256(f"{_DESIGN_METHOD}|{d}|{n}|{state}|{scipy.__version__}".encode()).hexdigest()[:24]
@@ -329,14 +332,8 @@ def _run_local(objective, names, samples, bounds, todo, store, workers: int, tic
     in the worker, so only N costs travel back); in this process when one worker or no fork.
     ``tick()`` is called about every TICK_S while the workers run (the progress bar's clock: it
     may not have a thread of its own, since a fork needs this process to have one thread)."""
-    import threading
-
     todo = list(todo)
     if workers > 1 and len(todo) > 1 and threading.active_count() == 1:
-        import concurrent.futures as cf
-        import multiprocessing as mp
-        from concurrent.futures.process import BrokenProcessPool
-
         pool = None
         if "fork" in mp.get_all_start_methods():
             try:
@@ -387,7 +384,6 @@ def _progress_bar(total: int, initial: int, progress: bool | None, desc: str):
         progress = bool(getattr(sys.stderr, "isatty", lambda: False)())
     if not progress:
         return None
-    from tqdm import tqdm
 
     class _Bar(tqdm):
         monitor_interval = 0   # no monitor thread: qss_batch forks only while this process has one thread
@@ -416,7 +412,6 @@ def _dask_client(dask):
         return dask, False
     if not isinstance(dask, str) or not dask.strip():
         raise EstimationError(f"--dask must be 'local' or a scheduler address like tcp://host:8786 (got {dask!r})")
-    import logging
 
     logging.getLogger("distributed").setLevel(logging.ERROR)
     address = dask.strip()
