@@ -47,7 +47,7 @@ from lapsim.analysis import compare_lap, grip_envelope, measured_on_grid, speed_
 from lapsim.build import LIBRARY_NAME, MODELICA_DIR
 from lapsim.calibrate import _lsq as lsq
 from lapsim.errors import LapsimError
-from lapsim.model import EFFECT_PARAMETERS
+from lapsim.model import EFFECT_PARAMETERS, EFFECTS
 from lapsim.solvers.fmu import CarFmu, checked_fmu_lap, extended_parameters
 from lapsim.solvers.qss import qss_batch, solve_qss
 from lapsim.units import KMH
@@ -59,22 +59,12 @@ GAIN_PER_PARAMETER = 0.10  # each new parameter must cut the current held-out RM
 NOISE_FACTOR = 1.6  # held-out RMSE within this factor of the noise floor: nothing (more) to explain
 MAX_EFFECTS = 4     # forward selection stops after this many effects
 
-# "effect.parameter" -> (start, low, high, fit log10 of it). Stiffness-like quantities that span
-# decades are fitted in log10.
-FIT_RANGES: dict[str, tuple[float, float, float, bool]] = {
-    "downforce.cl_a_m2": (0.3, 0.0, 8.0, False),
-    "cornering_drag.cornering_stiffness_n_per_rad": (3e5, 5e3, 1e8, True),
-    "grade.elevation_scale": (0.5, 0.0, 3.0, False),
-    "traction_limit.cg_height_m": (0.4, 0.02, 2.5, False),
-    "rotating_inertia.engine_inertia_kg_m2": (0.05, 0.0, 3.0, False),
-    "wind.speed_m_s": (2.0, 0.0, 30.0, False),
-    "wind.direction_deg": (0.0, -360.0, 360.0, False),
-    "shift_time.shift_time_s": (0.1, 0.0, 1.5, False),
-    "power_loss.torque_scale": (0.95, 0.3, 1.5, False),
-}
-# Effect parameters held at a value rather than fitted: the wheels' inertia is not separable from
-# the engine's on one lap (both add mass in acceleration), so the engine's carries both.
-HELD: dict[str, float] = {"rotating_inertia.wheel_inertia_kg_m2": 0.0}
+# From the one parameter table (lapsim.model.EFFECTS): "effect.parameter" -> (start, low, high,
+# fit log10 of it; stiffness-like quantities that span decades are fitted in log10), and the
+# effect parameters held at a value rather than fitted (the wheels' inertia is not separable
+# from the engine's on one lap, so the engine's carries both).
+FIT_RANGES: dict[str, tuple[float, float, float, bool]] = {row.key: row.fit for row in EFFECTS if row.fit is not None}
+HELD: dict[str, float] = {row.key: row.held for row in EFFECTS if row.held is not None}
 # The parameter named in the answer, when an effect has several fitted ones.
 REPORTED = {"wind": "speed_m_s"}
 
