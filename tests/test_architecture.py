@@ -246,3 +246,36 @@ def test_every_subpackage_says_what_it_is_for_and_exports_its_names():
         offenders += [f"{where}: __all__ names {n!r}, which it does not define" for n in names
                       if n not in defined and not lazy]
     assert not offenders, "\n".join(offenders)
+
+
+#: function-local imports that are allowed: the optional compiler and cluster (a guard), and the
+#: imports that would close a cycle if they were at the top (module, imported module)
+OPTIONAL_DEPENDENCIES = {"casadi", "pymoca", "distributed"}
+LOCAL_IMPORTS_ALLOWED = {
+    ("analysis/_circuit.py", "lapsim.calibrate"),    # calibrate imports analysis
+    ("reporting/_html.py", "lapsim.analysis"),       # analysis imports reporting
+    ("calibrate/_diagnose.py", "lapsim.build"),      # build_fmu: the build extra (pymoca, casadi)
+}
+#: cli/ imports each command's libraries when the command runs (start-up time of ``lapsim --help``)
+LAZY_IMPORT_FOLDERS = ("cli/",)
+
+
+def test_imports_are_at_the_module_top():
+    """Issue 10: imports at the module top unless an optional dependency needs a guard (or the
+    import would close a cycle: the list above); the command line is exempt."""
+    offenders = []
+    for path in MODULES:
+        where = path.relative_to(PACKAGE).as_posix()
+        if where.startswith(LAZY_IMPORT_FOLDERS):
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        functions = [n for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]
+        for node in {id(n): n for f in functions for n in ast.walk(f)
+                     if isinstance(n, (ast.Import, ast.ImportFrom))}.values():
+            modules = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                       else [node.module or ""] if node.level == 0 else [f"(relative) {node.module}"])
+            for module in modules:
+                if module.split(".")[0] in OPTIONAL_DEPENDENCIES or (where, module) in LOCAL_IMPORTS_ALLOWED:
+                    continue
+                offenders.append(f"{where}:{node.lineno} imports {module} inside a function")
+    assert not offenders, "\n".join(sorted(offenders))
