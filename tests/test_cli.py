@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import os
 import shutil
+import re
 import sys
 from pathlib import Path
 
@@ -541,8 +542,9 @@ def test_ctrl_c_inside_the_fmu_is_one_line(capsys, work):
 @needs_fuji
 @pytest.mark.slow
 def test_estimate_shows_its_progress_bar_on_a_terminal(work):
+    SAMPLES = 40_000
     """The real command with stderr on a pseudo-terminal (80 columns): the bar is drawn while the
-    Monte Carlo runs (0 % with a running clock), not only at the end, and is left on the screen."""
+    Monte Carlo runs (part done, with a running clock), not only at the end, and is left on the screen."""
     import fcntl
     import pty
     import struct
@@ -553,7 +555,7 @@ def test_estimate_shows_its_progress_bar_on_a_terminal(work):
     fcntl.ioctl(follower, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 80, 0, 0))
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "python")}
     proc = subprocess.Popen([sys.executable, "-m", "lapsim", "estimate", "--log", "log.csv", "--vehicle", "sfj.toml",
-                             "--out", "fit.toml", "--samples", "2000", "--doe-runs", "0", "--no-fmu"],
+                             "--out", "fit.toml", "--samples", str(SAMPLES), "--doe-runs", "0", "--no-fmu"],
                             stdout=subprocess.DEVNULL, stderr=follower, stdin=subprocess.DEVNULL, env=env, cwd=work)
     os.close(follower)
     chunks = []
@@ -567,6 +569,11 @@ def test_estimate_shows_its_progress_bar_on_a_terminal(work):
         chunks.append(data)
     assert proc.wait(timeout=300) == 0
     frames = b"".join(chunks).decode("utf-8", "replace").split("\r")
-    bars = [f for f in frames if "Monte Carlo:" in f and "lap" in f and "/2000" in f]
-    assert any(" 0/2000 [00:01" in f or " 0/2000 [00:02" in f for f in bars), bars[:5]   # drawn while running
-    assert "2000/2000" in bars[-1]
+    total = f"/{SAMPLES}"
+    bars = [f for f in frames if "Monte Carlo:" in f and "lap" in f and total in f]
+    # drawn while running: past the bar's 1 s delay with laps still to go (enough laps that a fast
+    # machine is still at it after 1 s: 2000 were done before the delay once the kernel got faster)
+    running = [f for f in bars if re.search(r" (\d+)" + total + r" \[00:0[1-9]", f)
+               and int(re.search(r" (\d+)" + total, f).group(1)) < SAMPLES]
+    assert running, bars[:5]
+    assert f"{SAMPLES}{total}" in bars[-1]
