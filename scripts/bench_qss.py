@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Scaling of lapsim.qss.qss_batch with N on the bundled circuit at 1 m (median and min-max).
+"""Scaling of lapsim.solvers.qss.qss_batch with N on the bundled circuit at 1 m (median and min-max).
 
 Batch samples vary friction_coefficient, drag_coefficient and driveline_efficiency (the
 paper's Monte Carlo); ``--effects`` switches every effect on (on the hilly variant of the

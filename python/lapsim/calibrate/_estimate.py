@@ -543,7 +543,7 @@ def calibrate(track, vehicle, lap, *, params: Sequence[str] | str = DEFAULT_PARA
 
 # ============================================================================ train -> test
 def lap_check(track, vehicle, lap, method: str = "qss", *, ds: float = 1.0) -> dict:
-    """Lap time error and speed RMSE of ``vehicle`` against ``lap`` (``compare.compare_lap``)."""
+    """Lap time error and speed RMSE of ``vehicle`` against ``lap`` (``lapsim.analysis.compare_lap``)."""
     if method == "fmu":
         simulated = checked_fmu_lap(track, vehicle)   # > 1 % from QSS: an error, not a figure
     else:
