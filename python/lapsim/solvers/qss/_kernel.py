@@ -47,7 +47,7 @@ N_PARAMS = 29
 N_FLAGS = 10
 
 
-@njit(cache=True, inline="always")   # numba-level inlining: no call or refcounts per step
+@njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
 def _grip(p, flags, fz, fy, braking):
     """Longitudinal tyre force left when the tyres carry the lateral force ``fy`` (>= 0).
 
@@ -69,7 +69,7 @@ def _grip(p, flags, fz, fy, braking):
     return math.sqrt(av2) if av2 > 0.0 else 0.0
 
 
-@njit(cache=True, inline="always")   # numba-level inlining: no call or refcounts per step
+@njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
 def _grip_capped(p, flags, fz, fy, braking, cap):
     """``min(_grip(...), cap)`` for a cap >= 0 (engine or brake force); on the friction circle
     without the square root when the cap lies inside it (most steps: 10 % of a plain lap)."""
@@ -83,7 +83,7 @@ def _grip_capped(p, flags, fz, fy, braking, cap):
     return math.sqrt(av2) if av2 > 0.0 else 0.0
 
 
-@njit(cache=True, inline="always")   # numba-level inlining: no call or refcounts per step
+@njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
 def _resistance(p, flags, i, q, fy, Z0, FG, CH, SH):
     """(F_z, F_res) at point i and speed q: drag, rolling, grade, cornering drag."""
     if flags[F_GRADE]:
@@ -104,7 +104,7 @@ def _resistance(p, flags, i, q, fy, Z0, FG, CH, SH):
     return fz, fres
 
 
-@njit(cache=True, inline="always")   # numba-level inlining: no call or refcounts per step
+@njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
 def _engine(p, flags, q, G, S, GEAR, H, HS, band, gr2):
     """(full-load force before force_scale, gear index) at q from the powertrain's tables."""
     if flags[F_PER_GEAR]:
@@ -116,7 +116,7 @@ def _engine(p, flags, q, G, S, GEAR, H, HS, band, gr2):
 
 
 # a separate function so that the one-table lookup above, the common case, stays small
-@njit(cache=True, _nrt=False)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _engine_per_gear(p, q, H, HS, band, gr2):
     """:func:`_engine` for many rev limits in one batch: per-gear tables without the cut, the
     powertrain's caps (upshift speed below top, rev limit in top) and limiter ramp per sample."""
@@ -141,7 +141,7 @@ def _engine_per_gear(p, q, H, HS, band, gr2):
     return best, gi
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _f_and_slope(p, flags, mk, z0, fg, wind, q):
     """f(q) = F_y^2 + F_res^2 - F_max^2 and df/dq for the corner-limit Newton."""
     mu, u0, u1, cd, cz, inv_ca = p[MU], p[U0], p[U1], p[CD], p[CZ], p[INV_CA]
@@ -161,7 +161,7 @@ def _f_and_slope(p, flags, mk, z0, fg, wind, q):
     return fy * fy + fres * fres - fmax * fmax, 2.0 * (fy * mk + fres * dres - fmax * mu * cz)
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _ellipse_and_slope(p, flags, mk, z0, fg, wind, q):
     """f(q) = (F_res / (mu_x F_z))^n + (F_y / (mu F_z))^n - 1 and df/dq (friction ellipse):
     ``mu_x`` the traction mu where the resistances need drive, the braking mu downhill."""
@@ -192,7 +192,7 @@ def _ellipse_and_slope(p, flags, mk, z0, fg, wind, q):
     return an + bn - 1.0, dan + dbn
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _usage_and_slope(p, flags, mk, z0, fg, wind, q):
     """The corner-limit condition f(q) (<= 0: within the tyres' grip) and df/dq."""
     if flags[F_ELLIPSE]:
@@ -200,7 +200,7 @@ def _usage_and_slope(p, flags, mk, z0, fg, wind, q):
     return _f_and_slope(p, flags, mk, z0, fg, wind, q)
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _corner_limit(p, flags, mk, z0, fg, wind):
     """Largest q with F_y^2 + F_res^2 <= F_max^2 (or within the friction ellipse) at one point,
     capped at q_cap."""
@@ -243,7 +243,7 @@ def _corner_limit(p, flags, mk, z0, fg, wind):
     return q
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _backward(p, flags, V, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, n, ds, i_from, q, check):
     """Braking pass from point i_from + 1 down to 0 (mod n); True if it met the stored lap.
 
@@ -292,7 +292,7 @@ def _backward(p, flags, V, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, n, ds, i
     return False
 
 
-@njit(cache=True, inline="always")   # numba-level inlining: no call or refcounts per step
+@njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
 def _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2, ds):
     """(F_x - F_res, 2 ds / m_eff, gear index) at point i and speed q at full throttle."""
     m = p[M]
@@ -317,7 +317,7 @@ def _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2,
     return fx - fres, 2.0 * ds / meff, gi
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS,
              band, gr2, n, ds, i_from, i_to, q, check, state):
     """Acceleration pass, midpoint steps i -> i + 1 (mod n), clipped at the braking envelope.
@@ -400,7 +400,7 @@ def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, 
 N_WORK = 10
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def workspace(n):
     """The work arrays of a lap on n points: (W, CL), W (N_WORK, n) floats, CL n booleans.
 
@@ -409,7 +409,7 @@ def workspace(n):
     return np.empty((N_WORK, n)), np.empty(n, dtype=np.bool_)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _halves_into(x, closed, out):
     """Mean of each point and the next into ``out`` (wrapping on a closed lap; the last point
     kept open)."""
@@ -419,7 +419,7 @@ def _halves_into(x, closed, out):
     out[n - 1] = 0.5 * (x[n - 1] + x[0]) if closed else x[n - 1]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def lap(p, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2, V, GP,
         W, CL):
     """One lap of the sample with parameters ``p``: fills V (q at every point) and GP (engaged
@@ -506,7 +506,7 @@ def lap(p, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds,
     return total
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _samples(first, step, P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2,
              v_end2, times, speed, keep_speed):
     """:func:`lap` of rows first, first + step, ... of P into times (and speed if keep_speed),
@@ -523,7 +523,7 @@ def _samples(first, step, P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, 
                 speed[k, i] = math.sqrt(V[i])
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def batch(P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
           times, speed, keep_speed, threads):
     """:func:`lap` for every row of P (prange over interleaved shares of the samples, one per
@@ -534,7 +534,7 @@ def batch(P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, d
                  v_start2, v_end2, times, speed, keep_speed)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def batch_serial(P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
                  times, speed, keep_speed):
     """:func:`batch` on one thread (inside worker processes: no threading layer after a fork)."""
