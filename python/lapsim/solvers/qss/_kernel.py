@@ -236,7 +236,8 @@ def _corner_limit(p, flags, mk, z0, fg, wind):
         qn = q - fa / dfa
         if not (lo < qn < hi):
             qn = 0.5 * (lo + hi)
-        done = abs(qn - q) <= 1e-13 * q or fa == 0.0 or hi - lo <= 1e-13 * hi
+        # 1e-11: the Newton step that gets there leaves q right to ~1e-20 (1e-13 took one more)
+        done = abs(qn - q) <= 1e-11 * q or fa == 0.0 or hi - lo <= 1e-11 * hi
         q = qn
         if done:
             break
