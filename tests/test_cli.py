@@ -19,7 +19,8 @@ import pytest
 from lapsim import __version__
 from lapsim._io import check_outputs, write_all
 from lapsim.cli import main
-from lapsim.cli._main import _HELP, build_parser
+from lapsim.cli._common import HELP
+from lapsim.cli._main import build_parser
 from lapsim.errors import EstimationError, OutputError, VehicleError
 from lapsim.model import EXAMPLE_TRACK, EXAMPLE_VEHICLE
 
@@ -461,10 +462,10 @@ def test_version(capsys):
     assert code == 0 and out.strip() == f"lapsim {__version__}"
 
 
-@pytest.mark.parametrize("command", list(_HELP))
+@pytest.mark.parametrize("command", list(HELP))
 def test_every_subcommand_help_has_a_description_and_an_example(capsys, command):
     code, out, _ = run(capsys, command, "--help")
-    description, example = _HELP[command]
+    description, example = HELP[command]
     assert code == 0
     assert " ".join(description.split()[:6]) in " ".join(out.split())
     assert "example:" in out and example.split()[1] == command and example in out
@@ -473,7 +474,7 @@ def test_every_subcommand_help_has_a_description_and_an_example(capsys, command)
 def test_every_subcommand_is_in_the_help_table():
     parser = build_parser()
     commands = next(a for a in parser._actions if a.dest == "command").choices
-    assert set(commands) == set(_HELP)
+    assert set(commands) == set(HELP)
 
 
 def test_usage_errors_are_one_line(capsys):
@@ -511,10 +512,10 @@ def test_python_warnings_are_numbered_one_line_warnings(capsys, work, monkeypatc
     import warnings
 
     import lapsim.cli._lap as lap_command
-    import lapsim.cli._main as cli
+    import lapsim.cli._common as cli
 
     def noisy(args):
-        cli._console(args).warn("first")
+        cli.console_of(args).warn("first")
         warnings.warn("something odd\nover two lines", RuntimeWarning)
         return 0
 

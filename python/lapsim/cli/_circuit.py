@@ -6,13 +6,13 @@ import json
 
 from lapsim.errors import LapsimError
 
-from ._main import (_check_ds, _check_outputs, _lap_choice, _load_vehicle, _subcommand, _track_for,
-                    _write_outputs)
+from ._common import (add_subcommand, check_ds, check_output_paths, lap_choice, track_for, vehicle_from_file,
+                      write_outputs)
 
 
 def add_parser(commands) -> None:
     """The ``circuit`` subcommand: its options, and :func:`run` to run it."""
-    circuit = _subcommand(commands, "circuit", "what a circuit demands: phases, braking, corner speeds, top "
+    circuit = add_subcommand(commands, "circuit", "what a circuit demands: phases, braking, corner speeds, top "
                                                    "speed, lap-time sensitivity; the closest known circuit")
     which = circuit.add_mutually_exclusive_group(required=True)
     which.add_argument("--track", default=None, help="circuit file: fingerprint of the simulated lap")
@@ -52,18 +52,18 @@ def run(args) -> int:
     from lapsim.logs import read_log, select_lap
     from lapsim.model import EXAMPLE_VEHICLE, load_track
 
-    _check_ds(args.ds)
-    which = _lap_choice(args.lap)
-    _check_outputs({"--json": args.json}, {"--track": args.track, "--log": args.log, "--vehicle": args.vehicle,
+    check_ds(args.ds)
+    which = lap_choice(args.lap)
+    check_output_paths({"--json": args.json}, {"--track": args.track, "--log": args.log, "--vehicle": args.vehicle,
                                             "--compare": args.compare})
-    vehicle = _load_vehicle(args, args.vehicle or EXAMPLE_VEHICLE)
+    vehicle = vehicle_from_file(args, args.vehicle or EXAMPLE_VEHICLE)
     if args.track:
         track = load_track(args.track)
         main = circuit_fingerprint(track.resampled(args.ds), vehicle, name=track.name or Path(args.track).stem)
         main_path = Path(args.track).resolve()
     else:
         lap = select_lap(read_log(args.log), which)
-        track, _ = _track_for(args, lap)
+        track, _ = track_for(args, lap)
         main = circuit_fingerprint(track, vehicle, lap=lap, name=f"{Path(args.log).stem} lap {lap.number}")
         main_path = Path(args.log).resolve()
     compared, seen = [], {main_path}
@@ -81,7 +81,7 @@ def run(args) -> int:
     doc["compared"] = compared
     doc["known"] = [f["circuit"] for f in bundled + compared]
     doc["closest_known"] = closest_known(main, bundled + compared)
-    _write_outputs([(args.json, json.dumps(doc, indent=2) + "\n")])
+    write_outputs([(args.json, json.dumps(doc, indent=2) + "\n")])
     shown = [main, *compared]
     for label, values in side_by_side(shown):
         cells = [f"{v:.4g}" if isinstance(v, float) else str(v) for v in values]

@@ -6,13 +6,13 @@ import json
 
 from lapsim.errors import LapsimError
 
-from ._main import (_check_ds, _check_outputs, _circuit_notes, _console, _lap_choice, _load_vehicle,
-                    _read_log, _select_lap, _subcommand, _track_for, _write_outputs)
+from ._common import (add_subcommand, check_ds, check_output_paths, circuit_notes, console_of, lap_choice,
+                      lap_from_log, log_from_file, track_for, vehicle_from_file, write_outputs)
 
 
 def add_parser(commands) -> None:
     """The ``compare`` subcommand: its options, and :func:`run` to run it."""
-    compare = _subcommand(commands, "compare", "simulate a logged lap and compare: metrics, HTML report")
+    compare = add_subcommand(commands, "compare", "simulate a logged lap and compare: metrics, HTML report")
     compare.add_argument("--log", required=True, help="logger export (AiM / MoTeC / plain CSV)")
     compare.add_argument("--vehicle", required=True, help="vehicle TOML")
     where = compare.add_mutually_exclusive_group()
@@ -36,29 +36,29 @@ def run(args) -> int:
     from lapsim.analysis import compare_lap
     from lapsim.reporting import compare_report_html, data_credit, figure_png, speed_trace_figure
 
-    _check_ds(args.ds)
-    which = _lap_choice(args.lap)
+    check_ds(args.ds)
+    which = lap_choice(args.lap)
     try:
         sectors = ([float(b) for b in args.sectors.split(",") if b.strip()] if "," in args.sectors
                    else int(args.sectors))
     except ValueError:
         raise LapsimError(f"--sectors must be a count or comma-separated boundaries in m "
                           f"(got {args.sectors!r})") from None
-    _check_outputs({"--report": args.report, "--json": args.json, "--speed-plot": args.speed_plot},
-                   {"--log": args.log, "--vehicle": args.vehicle, "--track": args.track})
+    check_output_paths({"--report": args.report, "--json": args.json, "--speed-plot": args.speed_plot},
+                       {"--log": args.log, "--vehicle": args.vehicle, "--track": args.track})
 
-    log = _read_log(args, args.log)
-    lap = _select_lap(args, log, which, args.log)
-    vehicle = _load_vehicle(args, args.vehicle)
-    track, track_source = _track_for(args, lap)
-    _circuit_notes(args, lap, track)
+    log = log_from_file(args, args.log)
+    lap = lap_from_log(args, log, which, args.log)
+    vehicle = vehicle_from_file(args, args.vehicle)
+    track, track_source = track_for(args, lap)
+    circuit_notes(args, lap, track)
     if args.method == "fmu":
         try:
             from lapsim.solvers.fmu import drive_lap
         except ImportError:
             raise LapsimError("--method fmu needs lapsim.solvers.fmu.drive_lap, which this installation does not "
                               "have yet; use --method qss") from None
-        _console(args).flush()
+        console_of(args).flush()
         simulated = drive_lap(track, vehicle)
     else:
         from lapsim.solvers.qss import solve_qss
@@ -66,7 +66,7 @@ def run(args) -> int:
         simulated = solve_qss(track, vehicle)
     comparison = compare_lap(lap, simulated, sectors=sectors, ds=args.ds, track_length=track.length)
     metrics = comparison.metrics
-    _console(args).warn_all(comparison.notes)
+    console_of(args).warn_all(comparison.notes)
 
     # everything is rendered before the first file is written: a failure writes nothing
     meta = log.metadata
@@ -77,11 +77,11 @@ def run(args) -> int:
                   "sectors": args.sectors}
     report_text = compare_report_html(comparison, lap, track, vehicle, source=source,
                                       credit=args.credit or data_credit(args.log), parameters=parameters,
-                                      notes=_console(args).said)
+                                      notes=console_of(args).said)
     json_text = json.dumps(metrics, indent=2) + "\n" if args.json else None
     png = figure_png(speed_trace_figure(comparison)) if args.speed_plot else None
 
-    _write_outputs([(args.report, report_text), (args.json, json_text), (args.speed_plot, png)])
+    write_outputs([(args.report, report_text), (args.json, json_text), (args.speed_plot, png)])
     for key in ("lap_time_measured_s", "lap_time_simulated_s", "lap_time_error_pct", "speed_rmse_kmh"):
         print(f"{key}: {metrics[key]:.3f}")
     return 0

@@ -7,13 +7,13 @@ import sys
 
 from lapsim.errors import LapsimError
 
-from ._main import (_check_ds, _check_outputs, _lap_choice, _load_vehicle, _read_log, _subcommand,
-                    _track_for, _write_outputs)
+from ._common import (add_subcommand, check_ds, check_output_paths, lap_choice, log_from_file, track_for,
+                      vehicle_from_file, write_outputs)
 
 
 def add_parser(commands) -> None:
     """The ``corners`` subcommand: its options, and :func:`run` to run it."""
-    corners = _subcommand(commands, "corners", "the lap corner by corner: braking point, entry, apex and exit "
+    corners = add_subcommand(commands, "corners", "the lap corner by corner: braking point, entry, apex and exit "
                                                    "speed, segment time, measured against simulated")
     corners.add_argument("--log", required=True, action="append", help="logger export (repeat for several logs)")
     corners.add_argument("--vehicle", required=True, help="vehicle TOML")
@@ -39,20 +39,20 @@ def run(args) -> int:
     from lapsim.reporting import data_credit, figure_png
     from lapsim.solvers.qss import solve_qss
 
-    _check_ds(args.ds)
-    which = _lap_choice(args.lap, allow_all=True)
-    _check_outputs({"--json": args.json, "--report": args.report, "--csv": args.csv, "--map-plot": args.map_plot},
-                   {"--log": args.log, "--vehicle": args.vehicle, "--track": args.track, "--names": args.names})
+    check_ds(args.ds)
+    which = lap_choice(args.lap, allow_all=True)
+    check_output_paths({"--json": args.json, "--report": args.report, "--csv": args.csv, "--map-plot": args.map_plot},
+                       {"--log": args.log, "--vehicle": args.vehicle, "--track": args.track, "--names": args.names})
     names = load_corner_names(args.names) if args.names else {}
     laps = []
     for path in args.log:
-        log = _read_log(args, path)
+        log = log_from_file(args, path)
         laps += split_laps(log) if which == "all" else [select_lap(log, which)]
     if not laps:
         raise LapsimError(f"{', '.join(map(str, args.log))}: no complete lap")
     reference = min(range(len(laps)), key=lambda i: laps[i].lap_time)
-    vehicle = _load_vehicle(args, args.vehicle)
-    track, track_source = _track_for(args, laps[reference])
+    vehicle = vehicle_from_file(args, args.vehicle)
+    track, track_source = track_for(args, laps[reference])
     simulated = solve_qss(track, vehicle)
     report = corner_report(laps, simulated, track, reference=reference, ds=args.ds, names=names,
                            **({} if args.min_drop is None else {"min_drop_kmh": args.min_drop}))
@@ -75,7 +75,7 @@ def run(args) -> int:
             "logs": ", ".join(map(str, args.log)), "laps": args.lap, "vehicle file": str(args.vehicle),
             "track source": track_source, "grid step ds [m]": args.ds})
     png = figure_png(map_figure) if args.map_plot else None
-    _write_outputs([(args.csv, csv_text), (args.report, page), (args.map_plot, png), (args.json, json_text)])
+    write_outputs([(args.csv, csv_text), (args.report, page), (args.map_plot, png), (args.json, json_text)])
     ref = report.reference_lap
     print(f"lap {ref.lap}: {len(ref.zones)} corners, measured {ref.lap_time_measured:.3f} s, "
           f"simulated {ref.lap_time_simulated:.3f} s")

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 from lapsim.errors import LapsimError
 
-from ._main import (_check_gaps, _check_outputs, _circuit_notes, _console, _file_name, _load_vehicle,
-                    _progress, _read_log, _refuse_empty, _required_channels, _subcommand, _track_for,
-                    _vehicle_text, _write_outputs)
+from ._common import (add_subcommand, check_gaps, check_output_paths, circuit_notes, console_of, file_name,
+                      log_from_file, progress_printer, refuse_empty, required_channels, track_for,
+                      vehicle_from_file, vehicle_text, write_outputs)
 
 
 def add_parser(commands) -> None:
     """The ``diagnose`` subcommand: its options, and :func:`run` to run it."""
-    diag = _subcommand(commands, "diagnose", "find what the model gets wrong, name the cause, measure the gain")
+    diag = add_subcommand(commands, "diagnose", "find what the model gets wrong, name the cause, measure the gain")
     diag.add_argument("--log", required=True, help="logger export with one or more laps")
     diag.add_argument("--vehicle", required=True, help="vehicle TOML (the base model)")
     diag_where = diag.add_mutually_exclusive_group()
@@ -40,28 +40,28 @@ def run(args) -> int:
     from lapsim.calibrate import laps_on_grid, diagnose, diagnosis_html, track_with_log_elevation
     from lapsim.logs import split_laps
 
-    _refuse_empty(args, "--json", "--out", "--fmu-out")
+    refuse_empty(args, "--json", "--out", "--fmu-out")
     json_path = Path(args.json)
     vehicle_out = Path(args.out) if args.out else json_path.with_suffix(".vehicle.toml")
     fmu_out = Path(args.fmu_out) if args.fmu_out else json_path.with_suffix(".fmu")
-    _check_outputs({"--json": json_path, "--report": args.report, "--out": vehicle_out,
+    check_output_paths({"--json": json_path, "--report": args.report, "--out": vehicle_out,
                     "--fmu-out": None if args.no_fmu_check else fmu_out, "--figure": args.figure},
-                   {"--log": args.log, "--vehicle": args.vehicle, "--track": args.track,
+                       {"--log": args.log, "--vehicle": args.vehicle, "--track": args.track,
                     "--holdout-log": args.holdout_log})
-    vehicle = _load_vehicle(args, args.vehicle)
-    laps = split_laps(_read_log(args, args.log))
+    vehicle = vehicle_from_file(args, args.vehicle)
+    laps = split_laps(log_from_file(args, args.log))
     if not laps:
         raise LapsimError(f"{args.log}: no complete lap in the log")
-    holdout = split_laps(_read_log(args, args.holdout_log)) if args.holdout_log else None
+    holdout = split_laps(log_from_file(args, args.holdout_log)) if args.holdout_log else None
     for lap in laps + (holdout or []):
-        _console(args).warn_all(lap.warnings, f"{_file_name(lap.source)}: ")
+        console_of(args).warn_all(lap.warnings, f"{file_name(lap.source)}: ")
     fastest = min(laps, key=lambda lap: lap.lap_time)
-    track, track_source = _track_for(args, fastest, gps_smoothing_m=args.gps_smoothing)
+    track, track_source = track_for(args, fastest, gps_smoothing_m=args.gps_smoothing)
     for lap in laps + (holdout or []):
-        _check_gaps(args, lap, lap.source, _required_channels(track_source), refuse=True)
-    _circuit_notes(args, fastest, track)
+        check_gaps(args, lap, lap.source, required_channels(track_source), refuse=True)
+    circuit_notes(args, fastest, track)
     track = track_with_log_elevation(track, fastest)
-    say = _progress(args, "diagnose", quiet=args.quiet)
+    say = progress_printer(args, "diagnose", quiet=args.quiet)
     # the variant FMU is built in a scratch folder and written with the other outputs at the end
     scratch = tempfile.TemporaryDirectory(prefix="lapsim-diagnose-")
     with scratch:
@@ -73,14 +73,14 @@ def run(args) -> int:
     summary = result.to_json()
     summary["vehicle_file"] = str(vehicle_out)
     page = diagnosis_html(result, track, laps_on_grid([fastest], track)[0], f"Diagnosis: {Path(args.log).name}",
-                          notes=_console(args).said) if args.report else None
+                          notes=console_of(args).said) if args.report else None
     figure = None
     if args.figure:
         from lapsim.calibrate import candidates_figure
         from lapsim.reporting import figure_png
 
         figure = figure_png(candidates_figure(result))
-    _write_outputs([(vehicle_out, _vehicle_text(result.extended_vehicle)),
+    write_outputs([(vehicle_out, vehicle_text(result.extended_vehicle)),
                     (json_path, json_module.dumps(summary, indent=2, default=float)),
                     (args.report, page), (args.figure, figure), (fmu_out, fmu_bytes)])
     for key in ("cause", "parameter", "value", "uncertainty", "rmse_before_kmh", "rmse_after_kmh",
@@ -90,7 +90,7 @@ def run(args) -> int:
             value = ", ".join(f"{x:.4g}" if isinstance(x, float) else str(x) for x in value)
         print(f"{key}: {value:.4g}" if isinstance(value, float) else f"{key}: {value}")
     if "error" in summary["fmu_check"]:
-        _console(args).warn(summary["fmu_check"]["error"])
+        console_of(args).warn(summary["fmu_check"]["error"])
     for step in summary["steps"]:
         print(f"step {step['step']}: {step['effect']} gain {step['gain']:.3f} (threshold {step['threshold']:.3f}) "
               f"held-out RMSE {step['holdout_rmse_before_kmh']:.3f} -> {step['holdout_rmse_after_kmh']:.3f} km/h"

@@ -6,14 +6,14 @@ import json
 
 from lapsim.errors import LapsimError
 
-from ._main import (_check_ds, _check_gaps, _check_outputs, _circuit_notes, _console, _lap_choice,
-                    _load_vehicle, _progress, _read_log, _refuse_empty, _required_channels, _select_lap,
-                    _subcommand, _track_for, _write_outputs)
+from ._common import (add_subcommand, check_ds, check_gaps, check_output_paths, circuit_notes, console_of,
+                      lap_choice, lap_from_log, log_from_file, progress_printer, refuse_empty, required_channels,
+                      track_for, vehicle_from_file, write_outputs)
 
 
 def add_parser(commands) -> None:
     """The ``estimate`` subcommand: its options, and :func:`run` to run it."""
-    est = _subcommand(commands, "estimate", "calibrate Cd, eta, mu (or others) on a logged lap: DOE, OLHS Monte "
+    est = add_subcommand(commands, "estimate", "calibrate Cd, eta, mu (or others) on a logged lap: DOE, OLHS Monte "
                                                 "Carlo, least squares, uncertainties, train/test")
     est.add_argument("--log", required=True, help="training log (AiM / MoTeC / plain CSV)")
     est.add_argument("--vehicle", required=True, help="vehicle TOML to start from")
@@ -61,7 +61,7 @@ def run(args) -> int:
     from lapsim.model import load_track
     from lapsim.model import dumps_toml, vehicle_from_dict, vehicle_to_dict
 
-    _check_ds(args.ds)
+    check_ds(args.ds)
     if args.test_track and not args.test_log:
         raise LapsimError("--test-track needs --test-log")
     ranges = dict(parse_range(item) for item in args.range or [])
@@ -71,50 +71,50 @@ def run(args) -> int:
         raise LapsimError("--doe-runs must be >= 0, and > 0 with --params auto")
     input_paths = {"--log": args.log, "--vehicle": args.vehicle, "--track": args.track,
                    "--test-log": args.test_log, "--test-track": args.test_track}
-    _refuse_empty(args, "--run-dir")
-    _check_outputs({"--out": args.out, "--json": args.json, "--report": args.report}, input_paths)
+    refuse_empty(args, "--run-dir")
+    check_output_paths({"--out": args.out, "--json": args.json, "--report": args.report}, input_paths)
     run_dir = Path(args.run_dir) if args.run_dir else Path(args.out).with_name(Path(args.out).stem + ".estimate-run")
     if run_dir.exists() and not run_dir.is_dir():
         raise LapsimError(f"--run-dir {run_dir} exists and is not a folder")
     # the run folder holds caches only; a probe file in it checks that it can be written
-    _check_outputs({"--run-dir": run_dir / "manifest.json"}, input_paths)
+    check_output_paths({"--run-dir": run_dir / "manifest.json"}, input_paths)
     if args.resume:
         check_resumable(run_dir)
 
-    log = _read_log(args, args.log)
-    lap = _select_lap(args, log, _lap_choice(args.lap), args.log)
-    vehicle = _load_vehicle(args, args.vehicle)
-    track, track_source = _track_for(args, lap)
-    _check_gaps(args, lap, args.log, _required_channels(track_source), refuse=True)
-    _circuit_notes(args, lap, track)
+    log = log_from_file(args, args.log)
+    lap = lap_from_log(args, log, lap_choice(args.lap), args.log)
+    vehicle = vehicle_from_file(args, args.vehicle)
+    track, track_source = track_for(args, lap)
+    check_gaps(args, lap, args.log, required_channels(track_source), refuse=True)
+    circuit_notes(args, lap, track)
     test = None
     if args.test_log:
-        test_lap = _select_lap(args, _read_log(args, args.test_log), _lap_choice(args.test_lap, "--test-lap"),
-                               args.test_log)
+        test_lap = lap_from_log(args, log_from_file(args, args.test_log), lap_choice(args.test_lap, "--test-lap"),
+                                args.test_log)
         if args.test_track:
             test_track = load_track(args.test_track).resampled(args.ds)
         elif args.track:
             test_track = track
         else:
             test_track = track_from_log(test_lap, ds=args.ds)
-        _check_gaps(args, test_lap, args.test_log, ("speed",), refuse=False)
-        _circuit_notes(args, test_lap, test_track)
+        check_gaps(args, test_lap, args.test_log, ("speed",), refuse=False)
+        circuit_notes(args, test_lap, test_track)
         test = (test_track, test_lap)
 
     quiet = args.quiet
     # the warnings show once the first Monte Carlo chunk is in: the cluster and the run folder work
-    say = _progress(args, "lapsim estimate", quiet=quiet, flush=False)
+    say = progress_printer(args, "lapsim estimate", quiet=quiet, flush=False)
     cal = calibrate(track, vehicle, lap, params=params, ranges=ranges, samples=args.samples, seed=args.seed,
                     chunk_size=args.chunk, run_dir=run_dir, resume=args.resume, dask=args.dask,
                     progress=False if quiet else None, explore=args.doe_runs > 0, doe_design=args.doe_design,
-                    doe_runs=max(args.doe_runs, 1), log=say, on_chunk=lambda _chunk: _console(args).flush())
+                    doe_runs=max(args.doe_runs, 1), log=say, on_chunk=lambda _chunk: console_of(args).flush())
     say("train/test checks (QSS" + (")" if args.no_fmu else ", FMU driver)"))
     checks, notes = train_test_checks(vehicle, cal.vehicle, (track, lap), test, fmu=not args.no_fmu, ds=args.ds)
     inputs = {"log": str(args.log), "lap": lap.number, "lap_time_measured_s": lap.lap_time,
               "vehicle": str(args.vehicle), "track": track_source, "ds_m": args.ds,
               "test_log": str(args.test_log) if args.test_log else None,
               "test_lap": test[1].number if test else None}
-    doc = result_json(cal, checks, inputs=inputs, extra_warnings=_console(args).said + notes)
+    doc = result_json(cal, checks, inputs=inputs, extra_warnings=console_of(args).said + notes)
 
     # everything is rendered before the first file is written: a failure writes nothing
     header = [f"# calibrated by lapsim estimate from {Path(args.log).name} lap {lap.number} "
@@ -135,7 +135,7 @@ def run(args) -> int:
                                   parameters={**inputs, "parameters": ", ".join(cal.names),
                                               "samples": args.samples, "seed": args.seed,
                                               "run folder": str(run_dir)})
-    _write_outputs([(args.out, toml_text), (args.json, json_text), (args.report, report_text)])
+    write_outputs([(args.out, toml_text), (args.json, json_text), (args.report, report_text)])
 
     for k, e in doc["estimates"].items():
         flag = "" if e["identifiable"] else "  (not identifiable individually)"
@@ -153,5 +153,5 @@ def run(args) -> int:
             if m and "error" not in m:
                 print(f"{label} {key.replace('_', ' ')}: lap_time_error_pct {m['lap_time_error_pct']:+.3f}, "
                       f"speed_rmse_kmh {m['speed_rmse_kmh']:.3f}")
-    _console(args).warn_all(doc["warnings"])
+    console_of(args).warn_all(doc["warnings"])
     return 0

@@ -6,13 +6,13 @@ import json
 
 from lapsim.errors import LapsimError
 
-from ._main import (_check_outputs, _lap_choice, _load_vehicle, _read_log, _subcommand, _vehicle_text,
-                    _write_outputs)
+from ._common import (add_subcommand, check_output_paths, lap_choice, log_from_file, vehicle_from_file,
+                      vehicle_text, write_outputs)
 
 
 def add_parser(commands) -> None:
     """The ``identify`` subcommand: its options, and :func:`run` to run it."""
-    ident = _subcommand(commands, "identify", "make a vehicle file from a log: gears, torque curve, drag, "
+    ident = add_subcommand(commands, "identify", "make a vehicle file from a log: gears, torque curve, drag, "
                                                  "rolling resistance, grip, brakes, with sources and uncertainties")
     ident.add_argument("--log", required=True, help="logger export (AiM / MoTeC / plain CSV)")
     ident.add_argument("--mass-kg", required=True, type=float, help="vehicle mass with the driver, kg")
@@ -35,13 +35,13 @@ def run(args) -> int:
     from lapsim.identify import identification_report_html
     from lapsim.reporting import data_credit
 
-    which = _lap_choice(args.lap, allow_all=True)
+    which = lap_choice(args.lap, allow_all=True)
     if not math.isfinite(args.mass_kg):
         raise LapsimError(f"--mass-kg must be a finite number of kg (got {args.mass_kg})")
-    _check_outputs({"--out": args.out, "--report": args.report, "--json": args.json},
-                   {"--log": args.log, "--base": args.base})
-    base = _load_vehicle(args, args.base) if args.base else None
-    result = identify_log(_read_log(args, args.log), args.mass_kg, drive=args.drive, base=base, lap=which,
+    check_output_paths({"--out": args.out, "--report": args.report, "--json": args.json},
+                       {"--log": args.log, "--base": args.base})
+    base = vehicle_from_file(args, args.base) if args.base else None
+    result = identify_log(log_from_file(args, args.log), args.mass_kg, drive=args.drive, base=base, lap=which,
                           final_drive=args.final_drive)
     # everything is rendered before the first file is written: a failure writes nothing
     parameters = {"log": str(args.log), "data": result.data_label, "mass [kg]": args.mass_kg,
@@ -50,7 +50,7 @@ def run(args) -> int:
     report_text = (identification_report_html(result, credit=data_credit(args.log), parameters=parameters)
                    if args.report else None)
     json_text = json.dumps(result.to_dict(), indent=2) + "\n" if args.json else None
-    _write_outputs([(args.out, _vehicle_text(result.vehicle)), (args.report, report_text), (args.json, json_text)])
+    write_outputs([(args.out, vehicle_text(result.vehicle)), (args.report, report_text), (args.json, json_text)])
     print(f"wrote {args.out}: {result.vehicle.name}")
     for key, e in result.values.items():
         value = e.value if not isinstance(e.value, float) else f"{e.value:.5g}"

@@ -6,12 +6,12 @@ import json
 
 from lapsim.units import KMH
 
-from ._main import _check_outputs, _console, _load_vehicle, _subcommand, _write_outputs
+from ._common import add_subcommand, check_output_paths, console_of, vehicle_from_file, write_outputs
 
 
 def add_parser(commands) -> None:
     """The ``lap`` subcommand: its options, and :func:`run` to run it."""
-    lap = _subcommand(commands, "lap", "simulate one lap: quasi-steady solver or the driver lapping the FMU")
+    lap = add_subcommand(commands, "lap", "simulate one lap: quasi-steady solver or the driver lapping the FMU")
     lap.add_argument("--track", required=True, help="segments CSV (type,length_m,radius_m) or XY CSV (x_m,y_m)")
     lap.add_argument("--vehicle", required=True, help="vehicle TOML")
     lap.add_argument("--method", default="qss", choices=["qss", "fmu"], help="qss (milliseconds) or fmu (driver in closed loop)")
@@ -25,10 +25,10 @@ def add_parser(commands) -> None:
 def run(args) -> int:
     from lapsim.model import load_track
 
-    _check_outputs({"--out": args.out, "--plot": args.plot},
-                   {"--track": args.track, "--vehicle": args.vehicle, "--fmu": args.fmu})
+    check_output_paths({"--out": args.out, "--plot": args.plot},
+                       {"--track": args.track, "--vehicle": args.vehicle, "--fmu": args.fmu})
     track = load_track(args.track)
-    vehicle = _load_vehicle(args, args.vehicle)
+    vehicle = vehicle_from_file(args, args.vehicle)
     if args.method == "qss":
         from lapsim.solvers.qss import solve_qss
 
@@ -37,7 +37,7 @@ def run(args) -> int:
         from lapsim.solvers.fmu import drive_lap
         from lapsim.solvers.fmu import CarFmu
 
-        _console(args).flush()
+        console_of(args).flush()
         result = drive_lap(track, vehicle, CarFmu(args.fmu) if args.fmu else None)
     plot = None
     if args.plot:
@@ -45,7 +45,7 @@ def run(args) -> int:
         from lapsim.reporting import figure_png
 
         plot = figure_png(lap_figure([result], f"{vehicle.name} on {track.name or args.track}"))
-    _write_outputs([(args.out, result.table.to_csv(index=False) if args.out else None), (args.plot, plot)])
+    write_outputs([(args.out, result.table.to_csv(index=False) if args.out else None), (args.plot, plot)])
     table = result.table
     summary = {
         "lap_time_s": result.lap_time,

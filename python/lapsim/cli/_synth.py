@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from lapsim.errors import LapsimError
 
-from ._main import _check_outputs, _console, _load_vehicle, _subcommand
+from ._common import add_subcommand, check_output_paths, console_of, vehicle_from_file
 
 
 def add_parser(commands) -> None:
     """The ``synth`` subcommand: its options, and :func:`run` to run it."""
-    synth = _subcommand(commands, "synth", "write a measured-like log from the model and the driver")
+    synth = add_subcommand(commands, "synth", "write a measured-like log from the model and the driver")
     synth.add_argument("--track", required=True, help="circuit file")
     synth.add_argument("--vehicle", required=True, help="vehicle TOML (its [effects] are in the data)")
     synth.add_argument("--effect", action="append", help="hide an effect: effect.parameter=value (repeatable)")
@@ -50,13 +50,13 @@ def run(args) -> int:
 
     if args.laps < 1:
         raise LapsimError(f"--laps must be at least 1 (got {args.laps})")
-    _check_outputs({"--out": args.out}, {"--track": args.track, "--vehicle": args.vehicle})
+    check_output_paths({"--out": args.out}, {"--track": args.track, "--vehicle": args.vehicle})
     track = load_track(args.track)
-    vehicle = _load_vehicle(args, args.vehicle)
+    vehicle = vehicle_from_file(args, args.vehicle)
     effects = _parse_effects(args.effect)
     if effects:
         vehicle = vehicle.with_params(effects={**vehicle.effects, **effects})
-    _console(args).flush()
+    console_of(args).flush()
     sensors = NOISELESS if args.noiseless else SENSOR_PRESETS[args.sensors]
     overrides = {name: value for name, value in (("gps_white_m", args.gps_white), ("gps_rate_hz", args.gps_rate))
                  if value is not None}

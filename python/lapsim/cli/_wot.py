@@ -7,14 +7,14 @@ import json
 from lapsim.errors import LapsimError
 from lapsim.units import KMH
 
-from ._main import _console, _load_vehicle, _subcommand
+from ._common import add_subcommand, console_of, vehicle_from_file
 
 MAX_WOT_DURATION_S = 3600.0   # an hour at full throttle says nothing more than 90 s
 
 
 def add_parser(commands) -> None:
     """The ``wot`` subcommand: its options, and :func:`run` to run it."""
-    wot = _subcommand(commands, "wot", "wide-open-throttle standing start through the FMU")
+    wot = add_subcommand(commands, "wot", "wide-open-throttle standing start through the FMU")
     wot.add_argument("--vehicle", default=None, help="vehicle TOML (default: the bundled touring car)")
     wot.add_argument("--fmu", default=None, help="FMU path (default fmu/LapSim_PointMassCar.fmu)")
     wot.add_argument("--duration", type=float, default=90.0, help="simulated time, s")
@@ -31,8 +31,8 @@ def run(args) -> int:
 
     if not (math.isfinite(args.duration) and 0 < args.duration <= MAX_WOT_DURATION_S):
         raise LapsimError(f"--duration must be more than 0 and at most {MAX_WOT_DURATION_S:g} s (got {args.duration})")
-    vehicle = _load_vehicle(args, args.vehicle or EXAMPLE_VEHICLE)
-    _console(args).flush()
+    vehicle = vehicle_from_file(args, args.vehicle or EXAMPLE_VEHICLE)
+    console_of(args).flush()
     run = accelerate(CarFmu(args.fmu), vehicle, duration=args.duration)
     result = {
         "vehicle": vehicle.name,
