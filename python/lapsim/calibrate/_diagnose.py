@@ -249,7 +249,7 @@ class Diagnosis:
 # --------------------------------------------------------------------------- fitting
 
 
-def _speeds(track, vehicle, params: dict[str, np.ndarray]) -> np.ndarray:
+def speeds_on_grid(track, vehicle, params: dict[str, np.ndarray]) -> np.ndarray:
     return qss_batch(track, vehicle, params, return_speed=True).speed
 
 
@@ -275,8 +275,8 @@ def fit(track, vehicle, parameters: list[Parameter], training: list[Measured]):
     steps = np.maximum(1e-3 * np.abs(upper - lower), 1e-6)
 
     def batch(xs):  # (k, p) fit-space rows -> (k, n) stacked residual rows
-        return _residuals(_speeds(track, vehicle, {p.key: p.from_fit(xs[:, i]) for i, p in enumerate(parameters)}),
-                          training)
+        values = {p.key: p.from_fit(xs[:, i]) for i, p in enumerate(parameters)}
+        return _residuals(speeds_on_grid(track, vehicle, values), training)
 
     solution = lsq.refine(batch, x0, lower, upper, step=steps, x_scale=steps * 1e3, max_nfev=60,
                           xtol=1e-8, ftol=1e-10, gtol=1e-10)
@@ -338,7 +338,7 @@ def _fit_model(track, vehicle, chosen: list[Candidate], new: Candidate | None, t
     for attempt in starts:
         values, uncertainty = fit(track, vehicle, base + known + attempt, training)
         fitted = _apply(vehicle, values)
-        speed = _speeds(track, fitted, {})[0]
+        speed = speeds_on_grid(track, fitted, {})[0]
         train = float(np.sqrt(np.mean([weighted_rmse_kmh(speed, m) ** 2 for m in training])))
         if best is None or train < best.train_rmse_kmh:
             held = [weighted_rmse_kmh(speed, m) for m in holdout]
@@ -598,8 +598,8 @@ def diagnose(track, vehicle, laps, holdout_laps=None, *, fmu_check: bool = True,
 
     extended = final.vehicle if final else base.vehicle
     reference = laps_on_grid(train_laps, track)[0]
-    before = _speeds(track, base.vehicle, {})[0]
-    after = _speeds(track, extended, {})[0]
+    before = speeds_on_grid(track, base.vehicle, {})[0]
+    after = speeds_on_grid(track, extended, {})[0]
     phases = phase_table(track, reference, before, after)
     held_phases = phase_table(track, holdout[0], before, after) if held_laps else []
     result = Diagnosis(cause, base, first_round, skipped, phases, worst_places(track, reference, before), floor,

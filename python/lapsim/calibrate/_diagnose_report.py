@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pandas as pd
 
-from lapsim.calibrate._diagnose import Diagnosis, Measured, _speeds, significant
+from lapsim.calibrate._diagnose import Diagnosis, Measured, speeds_on_grid, significant
 from lapsim.errors import LapsimError
 from lapsim.reporting import dataframe_table, gg_figure, html_report, mapping_table, new_figure, notes_list
 from lapsim.units import KMH
@@ -95,8 +95,8 @@ def diagnosis_html(diagnosis: Diagnosis, track, measured: Measured, title: str, 
     """The diagnosis report; ``notes``: the warnings and data repairs said while reading the
     logs and building the circuit (the same lines as on stderr), in a "Data notes" section."""
     summary = diagnosis.to_json()
-    before = _speeds(track, diagnosis.base.vehicle, {})[0]
-    after = _speeds(track, diagnosis.extended_vehicle, {})[0]
+    before = speeds_on_grid(track, diagnosis.base.vehicle, {})[0]
+    after = speeds_on_grid(track, diagnosis.extended_vehicle, {})[0]
     key_numbers = {k: summary[k] for k in ("cause", "parameter", "value", "uncertainty", "rmse_before_kmh",
                                            "rmse_after_kmh", "lap_time_error_before_pct",
                                            "lap_time_error_after_pct", "qss_holdout_rmse_before_kmh",

@@ -21,7 +21,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 from scipy.signal import find_peaks
 
-from lapsim.identify._samples import MIN_SPEED, Samples, _phase_labels, _savgol, block_bootstrap, runs
+from lapsim.identify._samples import MIN_SPEED, Samples, run_labels, savgol_segments, block_bootstrap, runs
 from lapsim.units import KMH, RPM
 
 # gears
@@ -80,7 +80,7 @@ def fit_gears(s: Samples, *, max_gears: int = 6) -> GearFit:
     stable = np.zeros(s.n, bool)
     stable[1:-1] = np.abs(x[2:] - x[:-2]) < GEAR_STABLE
     steady = base & stable
-    jerk = _savgol(s.a, max(5, int(round(0.5 / s.dt)) | 1), 2, deriv=1, delta=s.dt, segment=s.segment)
+    jerk = savgol_segments(s.a, max(5, int(round(0.5 / s.dt)) | 1), 2, deriv=1, delta=s.dt, segment=s.segment)
     if np.isfinite(jerk).any():
         jlim = max(float(np.nanpercentile(np.abs(jerk[steady]), 90)), 5.0) if steady.any() else 5.0
         steady &= ~(np.abs(jerk) > jlim)
@@ -270,7 +270,7 @@ def fit_longitudinal(s: Samples, gears: GearFit, *, mass: float, eta: float, gra
         return LongitudinalFit(False, f"full-load samples cover only {span_rpm:.0f} rpm", mode=mode)
     n_nodes = int(np.clip(span_rpm // min_spacing_rpm + 1, 3, max_nodes))
     nodes = np.linspace(lo, hi, n_nodes)
-    phase = _phase_labels(rows_mask)[rows]
+    phase = run_labels(rows_mask)[rows]
     y = mass * (s.a[rows] + gravity * s.sin_grade[rows])
     B = _hat_basis(w, nodes) * (eta * w / v)[:, None]
     n_t = nodes.size
@@ -440,7 +440,7 @@ def fit_coastdown(s: Samples, gears: GearFit | None, *, gravity: float) -> Coast
     v2 = s.v[rows] ** 2
     X = np.column_stack([v2, np.full(rows.size, gravity)])
     d = fit.decel
-    phase = _phase_labels(keep)[rows]
+    phase = run_labels(keep)[rows]
 
     def solve(r):
         sol, *_ = np.linalg.lstsq(X[r], d[r], rcond=None)

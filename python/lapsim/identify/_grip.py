@@ -15,7 +15,7 @@ from scipy.stats import norm
 
 from lapsim.analysis import grip_envelope
 from lapsim.identify._fits import WOT_FRACTION
-from lapsim.identify._samples import (BOOTSTRAP, MIN_SPEED, SEED, Samples, _moving_average, _phase_labels,
+from lapsim.identify._samples import (BOOTSTRAP, MIN_SPEED, SEED, Samples, moving_average, run_labels,
                                       block_bootstrap, runs)
 from lapsim.units import G0, KMH
 
@@ -78,7 +78,7 @@ def fit_brakes(s: Samples, *, mass: float, gravity: float, c2: float, c0: float,
     if ok.sum() < 10:
         fit.reason = "too few moving samples"
         return fit
-    sm = _moving_average(s.a + gravity * s.sin_grade, max(3, int(round(0.25 / s.dt)) | 1), s.segment)
+    sm = moving_average(s.a + gravity * s.sin_grade, max(3, int(round(0.25 / s.dt)) | 1), s.segment)
     decel = -sm
     k = int(np.nanargmax(np.where(ok, decel, -np.inf)))
     fit.peak_decel = float(decel[k])
@@ -97,7 +97,7 @@ def fit_brakes(s: Samples, *, mass: float, gravity: float, c2: float, c0: float,
     fit.offset = float(np.nanpercentile(s.brake[s.valid], 5))
     y = mass * (s.a[rows] + gravity * s.sin_grade[rows]) + c0 * mass * gravity
     p, v2 = s.brake[rows] - fit.offset, s.v[rows] ** 2
-    phase = _phase_labels(mask)[rows]
+    phase = run_labels(mask)[rows]
 
     def solve(r, with_c2=estimate_c2):
         cols = [-p[r]]
@@ -161,8 +161,8 @@ def fit_grip(s: Samples, *, mass: float, gravity: float, c2: float, c0: float, r
     ax_t = s.a + (c2 * s.v ** 2) / mass + c0 * gravity + gravity * s.sin_grade
     # A moving average, not a Savitzky-Golay filter: a positive kernel never overshoots the signal
     # (at the step into a braking zone a quadratic fit would ring above the true deceleration).
-    ax_s = _moving_average(ax_t, win, s.segment)
-    ay_s = _moving_average(s.ay, win, s.segment)
+    ax_s = moving_average(ax_t, win, s.segment)
+    ay_s = moving_average(s.ay, win, s.segment)
     ok = s.valid & (s.v > MIN_SPEED) & np.isfinite(ax_s) & np.isfinite(ay_s)
     if ok.sum() < 50:
         return GripFit(False, f"only {int(ok.sum())} samples with both accelerations above {MIN_SPEED:g} m/s")

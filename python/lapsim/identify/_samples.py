@@ -75,8 +75,8 @@ def runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(starts.tolist(), ends.tolist()))
 
 
-def _savgol(y: np.ndarray, window: int, order: int, deriv: int = 0, delta: float = 1.0,
-            segment: np.ndarray | None = None) -> np.ndarray:
+def savgol_segments(y: np.ndarray, window: int, order: int, deriv: int = 0, delta: float = 1.0,
+                    segment: np.ndarray | None = None) -> np.ndarray:
     """Savitzky-Golay on every gap-free piece separately (NaN where a piece is too short)."""
     out = np.full(y.shape, np.nan)
     pieces = runs(np.isfinite(y) if segment is None else (segment >= 0) & np.isfinite(y))
@@ -89,7 +89,7 @@ def _savgol(y: np.ndarray, window: int, order: int, deriv: int = 0, delta: float
     return out
 
 
-def _moving_average(y: np.ndarray, window: int, segment: np.ndarray) -> np.ndarray:
+def moving_average(y: np.ndarray, window: int, segment: np.ndarray) -> np.ndarray:
     """Centred moving average of ``window`` samples on every gap-free piece (shorter at the ends)."""
     out = np.full(y.shape, np.nan)
     half = window // 2
@@ -150,7 +150,7 @@ def prepare_samples(data: pd.DataFrame) -> Samples:
     if lon is not None and np.isfinite(lon[valid]).mean() > 0.9:
         a, source = lon, "lon_acc channel"
     else:
-        a = _savgol(v, window, 2, deriv=1, delta=dt, segment=segment)
+        a = savgol_segments(v, window, 2, deriv=1, delta=dt, segment=segment)
         source = "d(speed)/dt, Savitzky-Golay over 0.5 s"
     valid &= np.isfinite(a)
     segment = _segments(valid)
@@ -167,7 +167,7 @@ def prepare_samples(data: pd.DataFrame) -> Samples:
 
 
 # ============================================================================= bootstrap
-def _phase_labels(mask: np.ndarray) -> np.ndarray:
+def run_labels(mask: np.ndarray) -> np.ndarray:
     lab = np.full(mask.size, -1, int)
     for k, (a, b) in enumerate(runs(mask)):
         lab[a:b + 1] = k

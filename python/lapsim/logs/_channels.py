@@ -52,7 +52,7 @@ CHANNEL_ALIASES: dict[str, tuple[str, ...]] = {
     "heading": ("GPS Heading", "Heading"),
     "yaw_rate": ("YawRate", "Yaw Rate", "Gyro Z", "GyroZ"),
 }
-_NSAT_ALIASES = ("gps nsat", "gps sats", "gps satellites", "nsat", "satellites")
+NSAT_ALIASES = ("gps nsat", "gps sats", "gps satellites", "nsat", "satellites")
 
 #: kind -> {unit (casefolded): factor to SI}
 UNITS: dict[str, dict[str, float]] = {
@@ -107,7 +107,7 @@ MOTEC_CHANNELS: dict[str, tuple[str, str, int, float]] = {
 _UNIT_IN_NAME = re.compile(r"^(.*?)\s*[\[(]([^\[\]()]*)[\])]\s*$")
 
 
-def _load_mapping(mapping: Any, name: str) -> dict[str, tuple[str, str | None, bool]]:
+def load_channel_mapping(mapping: Any, name: str) -> dict[str, tuple[str, str | None, bool]]:
     src = "mapping"
     if isinstance(mapping, (str, os.PathLike)):
         p = Path(mapping)
@@ -149,7 +149,7 @@ def _load_mapping(mapping: Any, name: str) -> dict[str, tuple[str, str | None, b
 
 
 
-def _names_and_units(names: list[str], units: list[str] | None) -> tuple[list[str], list[str]]:
+def names_and_units(names: list[str], units: list[str] | None) -> tuple[list[str], list[str]]:
     """The columns' names and units; a plain file's ``Speed [km/h]`` header is split into both."""
     names = list(names)
     if units is not None:
@@ -162,8 +162,8 @@ def _names_and_units(names: list[str], units: list[str] | None) -> tuple[list[st
     return names, units
 
 
-def _choose_columns(names: list[str], units: list[str], maps: dict, fmt: str, name: str,
-                    warnings: list[str]) -> tuple[dict[str, tuple[int, str, float]], dict[str, str]]:
+def choose_columns(names: list[str], units: list[str], maps: dict, fmt: str, name: str,
+                   warnings: list[str]) -> tuple[dict[str, tuple[int, str, float]], dict[str, str]]:
     """The file's column for every canonical channel: (chosen, rejected).
 
     ``chosen`` maps a canonical channel to (column index, unit, factor to SI with the format's

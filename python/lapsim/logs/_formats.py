@@ -24,7 +24,7 @@ _MISSING = {"", "nan", "-nan", "+nan", "na", "n/a", "null", "none", "-"}
 
 
 # ============================================================================= text helpers
-def _decode(data: bytes) -> str:
+def decode_text(data: bytes) -> str:
     if data.startswith(b"\xef\xbb\xbf"):
         data = data[3:]
     try:
@@ -154,7 +154,7 @@ def _metadata_from_lines(lines: list[str], fmt: str, notes: list[str]) -> dict:
     return meta
 
 
-def _parse_native(text: str, name: str, fmt: str) -> _Table:
+def parse_native(text: str, name: str, fmt: str) -> _Table:
     lines = [ln.rstrip("\r") for ln in text.split("\n")]
     ends_nl = text.endswith("\n")
     if ends_nl:
@@ -188,7 +188,7 @@ def _parse_native(text: str, name: str, fmt: str) -> _Table:
     return _Table(names, units, lines, i + 2, meta, notes, ",", ends_nl)
 
 
-def _parse_plain(text: str, name: str) -> _Table:
+def parse_plain(text: str, name: str) -> _Table:
     lines = [ln.rstrip("\r") for ln in text.split("\n")]
     ends_nl = text.endswith("\n")
     if ends_nl:
@@ -209,7 +209,7 @@ def _parse_plain(text: str, name: str) -> _Table:
     return _Table(names, None, lines, i + 1, {"format": "plain"}, [], delim, ends_nl)
 
 
-def _detect(text: str) -> str:
+def detect_format(text: str) -> str:
     for line in text.split("\n")[:5]:
         if _is_blank(line):
             continue
@@ -235,13 +235,13 @@ def _parse_cell(s: str) -> tuple[float, bool]:
     return math.nan, False
 
 
-def _fmt_lines(nums: Iterable[int], limit: int = 5) -> str:
+def format_lines(nums: Iterable[int], limit: int = 5) -> str:
     nums = list(nums)
     text = ", ".join(str(k) for k in nums[:limit])
     return text + (f" (+{len(nums) - limit} more)" if len(nums) > limit else "")
 
 
-def _parse_rows(tab: _Table, name: str, warnings: list[str], time_col: int):
+def parse_rows(tab: _Table, name: str, warnings: list[str], time_col: int):
     """-> (values [rows, cols], file line numbers, text-column mask)."""
     ncol = len(tab.names)
     rows: list[list[str]] = []
@@ -277,7 +277,7 @@ def _parse_rows(tab: _Table, name: str, warnings: list[str], time_col: int):
     if truncated_last is not None:
         warnings.append(f"line {truncated_last}: truncated last line dropped")
     if not rows:
-        raise LogError(f"{name}: no data rows" + (f" (lines {_fmt_lines(malformed)} are malformed)" if malformed else ""))
+        raise LogError(f"{name}: no data rows" + (f" (lines {format_lines(malformed)} are malformed)" if malformed else ""))
     values = np.full((len(rows), ncol), np.nan)
     bad = np.zeros((len(rows), ncol), dtype=bool)
     for r, fields in enumerate(rows):
@@ -300,11 +300,11 @@ def _parse_rows(tab: _Table, name: str, warnings: list[str], time_col: int):
                        f"{min(malformed + [linenos[i] for i in np.flatnonzero(bad_rows)])})")
     if malformed:
         warnings.append(f"{len(malformed)} malformed data rows dropped (wrong field count or quoting): "
-                        f"lines {_fmt_lines(malformed)}")
+                        f"lines {format_lines(malformed)}")
     if bad_rows.any():
         where = [linenos[i] for i in np.flatnonzero(bad_rows)]
         chans = sorted({tab.names[c] for c in np.flatnonzero(bad.any(axis=0))})
-        warnings.append(f"{int(bad.sum())} non-numeric cells set to NaN (lines {_fmt_lines(where)}; "
+        warnings.append(f"{int(bad.sum())} non-numeric cells set to NaN (lines {format_lines(where)}; "
                         f"channels {', '.join(chans)})")
     return values, np.asarray(linenos), text_col
 

@@ -50,18 +50,18 @@ IMPLAUSIBLE_LATERAL_G = 4.0
 MIN_GPS_FRACTION = 0.8
 
 
-def _name(source: str) -> str:
+def source_name(source: str) -> str:
     return Path(source).name if source else "<log>"
 
 
-def _warn(lap: Lap, message: str) -> None:
+def warn_lap(lap: Lap, message: str) -> None:
     """Record a warning on the lap and raise it as a LapsimWarning (the CLI prints it on stderr)."""
     if message not in lap.warnings:
         lap.warnings.append(message)
     python_warnings.warn(message, LapsimWarning, stacklevel=3)
 
 
-class _Session:
+class LogSession:
     """The laps split from one log, with their GPS line fitted once per smoothing choice."""
 
     def __init__(self, laps: list[Lap]):
@@ -120,15 +120,15 @@ class _Session:
                 us.append(u)
                 xs.append(x)
                 ys.append(y)
-            name = _name(self.laps[0].source)
+            name = source_name(self.laps[0].source)
             self._lines[rms_m] = fit_closed_line(np.concatenate(us), np.concatenate(xs), np.concatenate(ys),
                                                  period, rms_m=rms_m, name=name)
         return self._lines[rms_m]
 
 
-def _attach_session(laps: list[Lap]) -> None:
+def attach_session(laps: list[Lap]) -> None:
     """Link the laps to their session and check their distances against the smoothed GPS line."""
-    session = _Session(laps)
+    session = LogSession(laps)
     for lap in laps:
         lap.session = session
     speed_laps = [lap for lap in laps if lap.distance_source == "speed" and lap.integrated_distance]
@@ -177,10 +177,10 @@ def _attach_session(laps: list[Lap]) -> None:
                    f"and the GPS")
     for lap in off[1:]:
         lap.warnings.append(message)
-    _warn(off[0], message)
+    warn_lap(off[0], message)
 
 
-def _inertial_samples(session: _Session, table) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+def _inertial_samples(session: LogSession, table) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Curvature samples of every lap from lat_acc / v^2 and yaw rate / v: channel -> (s, curvature, weight).
 
     s is the position on the GPS line [m]; the weight is the inverse variance of the sample's
@@ -221,7 +221,7 @@ def _binned(arc: np.ndarray, values: np.ndarray, weights: np.ndarray, h: float, 
 _CHANNEL_TEXT = {"lat_acc": "lat_acc / speed^2", "yaw_rate": "yaw rate / speed"}
 
 
-def _inertial_curvature(lap: Lap, session: _Session, line, table, s: np.ndarray, k_line: np.ndarray):
+def _inertial_curvature(lap: Lap, session: LogSession, line, table, s: np.ndarray, k_line: np.ndarray):
     """Inertial curvature on s that agrees with the GPS line, and its noise spectral density.
 
     Each channel is compared with the GPS curvature at wavelengths over ~100 m (the channel
@@ -248,12 +248,12 @@ def _inertial_curvature(lap: Lap, session: _Session, line, table, s: np.ndarray,
             float(np.sum(reference * seen) / max(np.sum(reference ** 2), 1e-30))
         what = _CHANNEL_TEXT[channel]
         if not INERTIAL_AGREE[0] <= ratio <= INERTIAL_AGREE[1]:
-            _warn(lap, f"lap {lap.number}: {what} is {ratio:.2f} times the GPS curvature (expected 1): not used "
+            warn_lap(lap, f"lap {lap.number}: {what} is {ratio:.2f} times the GPS curvature (expected 1): not used "
                        f"for the circuit; check the channel's sign and unit"
                        + (" (AiM logs it positive to the right)" if ratio < 0 else ""))
             continue
         if abs(ratio - 1.0) > INERTIAL_CALIBRATE:
-            _warn(lap, f"lap {lap.number}: {what} is {ratio:.2f} times the GPS curvature: calibrated to the GPS "
+            warn_lap(lap, f"lap {lap.number}: {what} is {ratio:.2f} times the GPS curvature: calibrated to the GPS "
                        f"for the circuit (sensor mounting or scale)")
         else:
             ratio = 1.0   # within what the GPS can tell: the sensor's own scale is the better one
@@ -275,18 +275,18 @@ def _lowpass(values: np.ndarray, h: float, wavelength: float) -> np.ndarray:
     return np.fft.irfft(np.fft.rfft(values) / (1.0 + (w * wavelength / (2 * np.pi)) ** 4), n=values.size)
 
 
-def _track_from_gps(session: _Session, lap: Lap, ds: float, track_name: str, rms_m: float | None) -> "Track":
-    src = _name(lap.source)
+def track_from_gps(session: LogSession, lap: Lap, ds: float, track_name: str, rms_m: float | None) -> "Track":
+    src = source_name(lap.source)
     line = session.line(rms_m)
     if line.noise_m > GPS_NOISE_ERROR_M:
         raise TrackError(f"{src}: GPS positions scatter {line.noise_m:.1f} m per axis around the smoothed line "
                          f"(a usable receiver: under {GPS_NOISE_WARN_M:.0f} m): no circuit from this GPS; "
                          f"give the circuit with --track")
     if line.noise_m > GPS_NOISE_WARN_M:
-        _warn(lap, f"lap {lap.number}: GPS position noise {line.noise_m:.1f} m per axis (usually under "
+        warn_lap(lap, f"lap {lap.number}: GPS position noise {line.noise_m:.1f} m per axis (usually under "
                    f"{GPS_NOISE_WARN_M:.0f} m): apexes of the circuit are doubtful; prefer --track")
     if line.outliers:
-        _warn(lap, f"lap {lap.number}: {line.outliers} GPS fixes up to {line.largest_outlier_m:.0f} m off the "
+        warn_lap(lap, f"lap {lap.number}: {line.outliers} GPS fixes up to {line.largest_outlier_m:.0f} m off the "
                    f"line dropped as receiver jumps; check the GPS antenna/fix if this is frequent")
     line_track, table = track_from_line(line, ds, name=track_name)
     s, k_line = line_track.s, line_track.curvature
@@ -325,7 +325,7 @@ def check_lap_against_track(lap: Lap, track_length: float, *, refused_above: flo
     ratio = lap.length / float(track_length)
     hint = (f"the GPS line of the log is {lap.gps_path_length:.0f} m" if lap.gps_path_length else
             "the log has no GPS to check it")
-    _warn(lap, f"lap {lap.number}: the logged lap is {lap.length:.0f} m, the circuit given {track_length:.0f} m "
+    warn_lap(lap, f"lap {lap.number}: the logged lap is {lap.length:.0f} m, the circuit given {track_length:.0f} m "
                f"({100 * (ratio - 1):+.1f} %; {hint}): check the --track file and the speed channel's scale")
 
 
@@ -337,10 +337,10 @@ def _plausibility(lap: Lap, s: np.ndarray, curvature: np.ndarray, length: float)
         g_lat = np.where(np.isfinite(v), v, 0.0) ** 2 * np.abs(curvature) / G0
         worst = int(np.argmax(g_lat))
         if g_lat[worst] > IMPLAUSIBLE_LATERAL_G:
-            _warn(lap, f"lap {lap.number}: the circuit has a {1 / abs(curvature[worst]):.1f} m radius at "
+            warn_lap(lap, f"lap {lap.number}: the circuit has a {1 / abs(curvature[worst]):.1f} m radius at "
                        f"{s[worst]:.0f} m where the car does {v[worst] * KMH:.0f} km/h ({g_lat[worst]:.1f} g): "
                        f"a GPS glitch; raise --gps-smoothing or give --track")
     if lap.distance_source != "gps" and abs(length / lap.length - 1.0) > DISTANCE_MISMATCH_WARN:
-        _warn(lap, f"lap {lap.number}: the circuit from the GPS is {length:.0f} m, the lap's distance "
+        warn_lap(lap, f"lap {lap.number}: the circuit from the GPS is {length:.0f} m, the lap's distance "
                    f"{lap.length:.0f} m ({100 * (length / lap.length - 1):+.1f} %): check the speed channel "
                    f"(unit, wheel scale) or the GPS")

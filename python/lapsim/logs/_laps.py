@@ -69,11 +69,11 @@ import pandas as pd
 from lapsim.errors import LogError
 from lapsim.logs._gps_circuit import (  # re-exported: the contract puts them in lapsim.logs._laps
     DISTANCE_MISMATCH_WARN,
-    _name,
-    _Session,
-    _attach_session,
-    _track_from_gps,
-    _warn,
+    source_name,
+    LogSession,
+    attach_session,
+    track_from_gps,
+    warn_lap,
     check_lap_against_track,
 )
 from lapsim.logs._interp import ANGLE_CHANNELS, interp_column
@@ -172,7 +172,7 @@ def _direction_at(x: np.ndarray, y: np.ndarray, k: int, min_dist: float = 5.0) -
 
 def _gps_crossings(log: "Log", start_finish, gate_width_m: float, min_lap_time_s: float) -> list[float]:
     ch = log.channels
-    name = _name(log.source)
+    name = source_name(log.source)
     if "latitude" not in ch or "longitude" not in ch:
         log.require("latitude", "longitude")
     t = ch["time"].to_numpy(float)
@@ -227,7 +227,7 @@ def split_laps(log: "Log", *, start_finish=None, gate_width_m: float = 40.0,
     ``start_finish`` = (latitude_deg, longitude_deg) of the line for the GPS method (default: the
     first GPS point of the log); ``use_beacons=False`` ignores beacon markers.
     """
-    name = _name(log.source)
+    name = source_name(log.source)
     log.require("time")
     t = log.channels["time"].to_numpy(float)
     if len(t) < 2:
@@ -244,7 +244,7 @@ def split_laps(log: "Log", *, start_finish=None, gate_width_m: float = 40.0,
                 bounds.append((k + 1, a, b))
         if bounds:
             laps = [_make_lap(log, num, a, b) for num, a, b in bounds]
-            _attach_session(laps)
+            attach_session(laps)
             return laps
         if markers:
             notes.append(f"beacon markers {', '.join(f'{m:.3f}' for m in markers)} s do not bracket "
@@ -259,13 +259,13 @@ def split_laps(log: "Log", *, start_finish=None, gate_width_m: float = 40.0,
     laps = [_make_lap(log, i + 1, a, b) for i, (a, b) in enumerate(zip(crossings[:-1], crossings[1:]))]
     for lap in laps:
         lap.warnings[:0] = notes
-    _attach_session(laps)
+    attach_session(laps)
     return laps
 
 
 def select_lap(log: "Log", which: Any = "fastest", **split_options) -> "Lap":
     """The fastest lap, or the lap with that number; LogError if there is no such lap."""
-    name = _name(log.source)
+    name = source_name(log.source)
     laps = split_laps(log, **split_options)
     if not laps:
         raise LogError(f"{name}: no complete lap in the log")
@@ -337,7 +337,7 @@ def _make_lap(log: "Log", number: int, ta: float, tb: float) -> Lap:
                                 f"bridged linearly for the distance")
                 v = np.interp(rel, rel[ok], v[ok])
             else:
-                raise LogError(f"{_name(log.source)}: lap {number} has no valid speed samples and no GPS path")
+                raise LogError(f"{source_name(log.source)}: lap {number} has no valid speed samples and no GPS path")
         if v is not None:
             # integrated speed is the lap distance; the GPS only checks it, after smoothing, in
             # split_laps (a raw GPS path is always longer than the lap by its noise)
@@ -354,7 +354,7 @@ def _make_lap(log: "Log", number: int, ta: float, tb: float) -> Lap:
         warnings.append(f"lap {number}: no speed channel; distance is the GPS path length")
     else:
         log.require("speed")  # names the reason when the speed column was rejected (unit...)
-        raise LogError(f"{_name(log.source)}: lap {number}: no speed channel and no usable GPS ({why}) "
+        raise LogError(f"{source_name(log.source)}: lap {number}: no speed channel and no usable GPS ({why}) "
                        f"for the distance")
     data.insert(1, "distance", dist)
     return Lap(number=int(number), t_start=float(ta), t_end=float(tb), lap_time=float(tb - ta), data=data,
@@ -379,7 +379,7 @@ def _check_ds(ds, name: str) -> float:
 
 
 def _increasing(lap: Lap) -> tuple[np.ndarray, np.ndarray]:
-    name = _name(lap.source)
+    name = source_name(lap.source)
     d = lap.data["distance"].to_numpy(float)
     if len(d) < 2 or not np.isfinite(d).all():
         raise LogError(f"{name}: lap {lap.number} has no usable distance")
@@ -400,7 +400,7 @@ def lap_to_distance_grid(lap: Lap, ds: float = 1.0) -> pd.DataFrame:
     Every column (time too) is interpolated linearly in distance; while the car stands still
     (distance not increasing) only the first sample counts.
     """
-    name = _name(lap.source)
+    name = source_name(lap.source)
     ds = _check_ds(ds, name)
     d, keep = _increasing(lap)
     length = float(d[-1])
@@ -450,12 +450,12 @@ def track_from_log(lap: Lap, ds: float = 1.0, *, name: str | None = None,
     LogError, TrackError
         No channel to build a circuit from, or GPS too noisy / too jumpy for one.
     """
-    src = _name(lap.source)
+    src = source_name(lap.source)
     ds = _check_ds(ds, src)
     track_name = name if name is not None else f"{Path(lap.source).stem or 'log'} lap {lap.number}"
-    session = _Session(list(laps)) if laps is not None else (lap.session or _Session([lap]))
+    session = LogSession(list(laps)) if laps is not None else (lap.session or LogSession([lap]))
     if not any(other is lap for other in session.laps):
-        session = _Session(session.laps + [lap])
+        session = LogSession(session.laps + [lap])
     # A coarse grid is cut from a fine circuit, which keeps the curvature in the middle of its
     # steps: the QSS midpoint stages need it (Fuji lap at 5 m: -0.11 % -> -0.004 % from 0.5 m)
     if ds > FINE_STEP_M:
@@ -464,11 +464,11 @@ def track_from_log(lap: Lap, ds: float = 1.0, *, name: str | None = None,
 
 
 def _track_on_grid(lap: Lap, ds: float, track_name: str, smoothing_m: float, gps_smoothing_m: float | None,
-                   session: _Session) -> "Track":
+                   session: LogSession) -> "Track":
     """:func:`track_from_log` on a grid of step ``ds``."""
-    src = _name(lap.source)
+    src = source_name(lap.source)
     if session.gps_laps():
-        return _track_from_gps(session, lap, ds, track_name, gps_smoothing_m)
+        return track_from_gps(session, lap, ds, track_name, gps_smoothing_m)
     data = lap.data
     missing = [c for c in ("speed", "lat_acc") if c not in data]
     if missing:
@@ -492,7 +492,7 @@ def _track_on_grid(lap: Lap, ds: float, track_name: str, smoothing_m: float, gps
     kappa = _smooth_circular(kappa, int(round(smoothing_m / step)) | 1)
     heading_change = float(np.sum(kappa) * step)
     turn = math.degrees(heading_change)
-    _warn(lap, f"lap {lap.number}: no usable GPS position in the log: the circuit is lat_acc / speed^2 "
+    warn_lap(lap, f"lap {lap.number}: no usable GPS position in the log: the circuit is lat_acc / speed^2 "
                f"alone (its heading turns {turn:.0f} deg over the lap; accelerometer bias and banking are not "
                f"corrected, the line is not closed): give the circuit with --track")
     elevation = None

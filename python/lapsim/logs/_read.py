@@ -98,11 +98,11 @@ from lapsim.logs._channels import (  # the tables re-exported: the contract puts
     CHANNEL_ALIASES,
     MOTEC_CHANNELS,
     UNITS,
-    _choose_columns,
-    _load_mapping,
-    _names_and_units,
+    choose_columns,
+    load_channel_mapping,
+    names_and_units,
 )
-from lapsim.logs._formats import MAX_BAD_ROW_FRACTION, _decode, _detect, _parse_native, _parse_plain, _parse_rows
+from lapsim.logs._formats import MAX_BAD_ROW_FRACTION, decode_text, detect_format, parse_native, parse_plain, parse_rows
 from lapsim.logs._laps import (  # re-exported: the contract puts them in lapsim.logs._read
     Lap,
     lap_to_distance_grid,
@@ -110,7 +110,7 @@ from lapsim.logs._laps import (  # re-exported: the contract puts them in lapsim
     split_laps,
     track_from_log,
 )
-from lapsim.logs._repairs import MAX_GAP_S, _bridge_gaps, _clean_time, _clip_throttle, _mask_gps_dropouts
+from lapsim.logs._repairs import MAX_GAP_S, bridge_gaps, clean_time, clip_throttle, mask_gps_dropouts
 from lapsim.logs._writers import write_aim_csv, write_motec_csv
 
 __all__ = [
@@ -175,9 +175,9 @@ def _read_text(p: Path, fmt: str | None) -> tuple[str, str]:
         raise LogError(f"{name}: cannot read the log ({e.strerror or e})") from None
     if not data.strip():
         raise LogError(f"{name}: empty file")
-    text = _decode(data)
+    text = decode_text(data)
     if fmt is None:
-        fmt = _detect(text)
+        fmt = detect_format(text)
     fmt = str(fmt).strip().lower()
     if fmt not in ("aim", "motec", "plain"):
         raise LogError(f"{name}: unknown log format {fmt!r} (aim, motec or plain)")
@@ -207,24 +207,24 @@ def read_log(path: str | os.PathLike, *, mapping: Any = None, fmt: str | None = 
     p = Path(path)
     name = p.name
     text, fmt = _read_text(p, fmt)
-    maps = _load_mapping(mapping, name) if mapping is not None else {}
-    tab = _parse_native(text, name, fmt) if fmt in ("aim", "motec") else _parse_plain(text, name)
+    maps = load_channel_mapping(mapping, name) if mapping is not None else {}
+    tab = parse_native(text, name, fmt) if fmt in ("aim", "motec") else parse_plain(text, name)
     warnings = list(tab.notes)
-    names, units = _names_and_units(tab.names, tab.units)
+    names, units = names_and_units(tab.names, tab.units)
     folded = [nm.casefold() for nm in names]
-    chosen, rejected = _choose_columns(names, units, maps, fmt, name, warnings)
+    chosen, rejected = choose_columns(names, units, maps, fmt, name, warnings)
 
-    values, linenos, text_col = _parse_rows(tab, name, warnings, chosen["time"][0])
+    values, linenos, text_col = parse_rows(tab, name, warnings, chosen["time"][0])
     tcol = chosen["time"][0]
-    values, linenos, t = _clean_time(values, linenos, values[:, tcol] * chosen["time"][2], name, warnings)
+    values, linenos, t = clean_time(values, linenos, values[:, tcol] * chosen["time"][2], name, warnings)
     channels: dict[str, np.ndarray] = {"time": t}
     sources = {canon: (names[c], u) for canon, (c, u, _) in chosen.items()}
     for canon, (c, _, factor) in chosen.items():
         if canon != "time":
             channels[canon] = values[:, c] * factor
-    never_fixed = _mask_gps_dropouts(channels, values, folded, sources, linenos, warnings)
-    _bridge_gaps(channels, t, sources, rejected, never_fixed, warnings)
-    _clip_throttle(channels, sources, warnings)
+    never_fixed = mask_gps_dropouts(channels, values, folded, sources, linenos, warnings)
+    bridge_gaps(channels, t, sources, rejected, never_fixed, warnings)
+    clip_throttle(channels, sources, warnings)
 
     order = [c for c in CANONICAL_CHANNELS if c in channels]
     frame = pd.DataFrame({c: channels[c] for c in order})

@@ -10,14 +10,14 @@ from __future__ import annotations
 import numpy as np
 
 from lapsim.errors import LogError
-from lapsim.logs._channels import _NSAT_ALIASES
-from lapsim.logs._formats import _fmt_lines
+from lapsim.logs._channels import NSAT_ALIASES
+from lapsim.logs._formats import format_lines
 from lapsim.logs._interp import ANGLE_CHANNELS, interp_column
 
 MAX_GAP_S = 0.5
 
 
-def _clean_time(values: np.ndarray, linenos: np.ndarray, t: np.ndarray, name: str, warnings: list[str]):
+def clean_time(values: np.ndarray, linenos: np.ndarray, t: np.ndarray, name: str, warnings: list[str]):
     """Drop the rows without a valid time and repeated timestamps; LogError when time goes backwards.
 
     Returns (values, linenos, t) of the rows kept.
@@ -25,7 +25,7 @@ def _clean_time(values: np.ndarray, linenos: np.ndarray, t: np.ndarray, name: st
     keep = np.isfinite(t)
     if not keep.all():
         warnings.append(f"{int((~keep).sum())} rows without a valid time dropped (lines "
-                        f"{_fmt_lines(linenos[~keep])})")
+                        f"{format_lines(linenos[~keep])})")
     values, linenos, t = values[keep], linenos[keep], t[keep]
     if len(t) == 0:
         raise LogError(f"{name}: no data row with a valid time")
@@ -36,13 +36,14 @@ def _clean_time(values: np.ndarray, linenos: np.ndarray, t: np.ndarray, name: st
         raise LogError(f"{name}: line {linenos[k + 1]}: time goes backwards ({t[k + 1]:.6g} s after {t[k]:.6g} s)")
     dup = np.concatenate([[False], dt == 0])
     if dup.any():
-        warnings.append(f"{int(dup.sum())} repeated timestamps dropped (first kept): lines {_fmt_lines(linenos[dup])}")
+        warnings.append(f"{int(dup.sum())} repeated timestamps dropped (first kept): "
+                        f"lines {format_lines(linenos[dup])}")
         values, linenos, t = values[~dup], linenos[~dup], t[~dup]
     return values, linenos, t
 
 
-def _mask_gps_dropouts(channels: dict[str, np.ndarray], values: np.ndarray, folded: list[str],
-                       sources: dict[str, tuple[str, str]], linenos: np.ndarray, warnings: list[str]) -> set[str]:
+def mask_gps_dropouts(channels: dict[str, np.ndarray], values: np.ndarray, folded: list[str],
+                      sources: dict[str, tuple[str, str]], linenos: np.ndarray, warnings: list[str]) -> set[str]:
     """Set every GPS channel to NaN in the samples without a fix (in place).
 
     Returns the GPS channels emptied because the receiver never had a fix.
@@ -52,7 +53,7 @@ def _mask_gps_dropouts(channels: dict[str, np.ndarray], values: np.ndarray, fold
         lat, lon = channels["latitude"], channels["longitude"]
         nofix = (~np.isfinite(lat) | ~np.isfinite(lon) | ((lat == 0) & (lon == 0))
                  | (np.abs(lat) > 90) | (np.abs(lon) > 180))
-        nsat_col = next((folded.index(a) for a in _NSAT_ALIASES if a in folded), None)
+        nsat_col = next((folded.index(a) for a in NSAT_ALIASES if a in folded), None)
         if nsat_col is not None:
             nofix |= values[:, nsat_col] == 0
         if nofix.any():
@@ -65,12 +66,12 @@ def _mask_gps_dropouts(channels: dict[str, np.ndarray], values: np.ndarray, fold
             real = nofix & np.isfinite(lat) & np.isfinite(lon)
             if real.any():
                 warnings.append(f"{int(nofix.sum())} samples without GPS fix masked in "
-                                f"{', '.join(sorted(gps))} (lines {_fmt_lines(linenos[nofix])})")
+                                f"{', '.join(sorted(gps))} (lines {format_lines(linenos[nofix])})")
     return never_fixed
 
 
-def _bridge_gaps(channels: dict[str, np.ndarray], t: np.ndarray, sources: dict[str, tuple[str, str]],
-                 rejected: dict[str, str], never_fixed: set[str], warnings: list[str]) -> None:
+def bridge_gaps(channels: dict[str, np.ndarray], t: np.ndarray, sources: dict[str, tuple[str, str]],
+                rejected: dict[str, str], never_fixed: set[str], warnings: list[str]) -> None:
     """Interpolate NaN runs of at most ``MAX_GAP_S``; drop a channel without a valid sample (in place)."""
     for canon in list(channels):
         if canon == "time":
@@ -111,8 +112,8 @@ def _bridge_gaps(channels: dict[str, np.ndarray], t: np.ndarray, sources: dict[s
                             + (f"; +{len(left) - 3} more" if len(left) > 3 else "") + ")")
 
 
-def _clip_throttle(channels: dict[str, np.ndarray], sources: dict[str, tuple[str, str]],
-                   warnings: list[str]) -> None:
+def clip_throttle(channels: dict[str, np.ndarray], sources: dict[str, tuple[str, str]],
+                  warnings: list[str]) -> None:
     """Throttle above 100 % to 1.0 and below 0 % to 0 (in place)."""
     if "throttle" in channels:
         thr = channels["throttle"]

@@ -13,7 +13,7 @@ from scipy import interpolate, optimize, sparse
 from scipy.sparse import linalg as sparse_linalg
 
 from lapsim.errors import TrackError
-from lapsim.model._track import _positive
+from lapsim.model._track import positive_number
 
 __all__ = ["ClosedLineFit", "fit_closed_line", "fuse_curvature", "remove_lap_drift", "smooth_closed_samples"]
 
@@ -134,7 +134,7 @@ def smooth_closed_samples(u, values, weights, period, *, node_step=GPS_NODE_STEP
     Returns (node values on ``period / n`` steps from 0, half-power cutoff wavelength [m]).
     """
     smoother = _PeriodicSmoother(np.asarray(u, dtype=float), np.asarray(values, dtype=float),
-                                 _positive(period, "period"), node_step, weights)
+                                 positive_number(period, "period"), node_step, weights)
     nodes, _, lam, _, _ = _choose_smoothing(smoother, None)
     return nodes[:, 0], smoother.cutoff_for_lam(lam)
 
@@ -171,7 +171,7 @@ def fit_closed_line(u, x, y, period, *, rms_m=None, node_step=GPS_NODE_STEP_M, n
     """
     u = np.asarray(u, dtype=float).reshape(-1)
     xy = np.column_stack([np.asarray(x, dtype=float).reshape(-1), np.asarray(y, dtype=float).reshape(-1)])
-    period = _positive(period, "period")
+    period = positive_number(period, "period")
     if not (u.size == xy.shape[0] and np.all(np.isfinite(u)) and np.all(np.isfinite(xy))):
         raise TrackError(f"track {name!r}: u, x, y must be finite and of the same length")
     if u.size < 16:

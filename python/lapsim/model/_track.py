@@ -80,14 +80,14 @@ class Track:
 
     def resampled(self, ds: float) -> "Track":
         """Linear resampling; ds is adjusted slightly so that it divides the lap length."""
-        ds = _positive(ds, "ds", TrackError)
+        ds = positive_number(ds, "ds", TrackError)
         if self.closed:
-            _check_grid(self.length, ds, self.name)
+            check_grid(self.length, ds, self.name)
             n = max(2, round(self.length / ds))
             s_new = np.arange(n) * (self.length / n)
             period = self.length
         else:
-            _check_grid(self.length, ds, self.name)
+            check_grid(self.length, ds, self.name)
             n = max(1, round(self.length / ds))
             s_new = np.linspace(0.0, self.length, n + 1)
             period = None
@@ -155,7 +155,7 @@ def _derivative(values: np.ndarray, ds: float, closed: bool) -> np.ndarray:
     return np.gradient(values, ds)
 
 
-def _positive(value, name: str, error=TrackError) -> float:
+def positive_number(value, name: str, error=TrackError) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise error(f"{name} must be a number (got {value!r})")
     if not (math.isfinite(value) and value > 0):
@@ -163,7 +163,7 @@ def _positive(value, name: str, error=TrackError) -> float:
     return float(value)
 
 
-def _check_grid(length: float, ds: float, name: str) -> None:
+def check_grid(length: float, ds: float, name: str) -> None:
     """TrackError for a lap no circuit has, or a grid of ``length / ds`` points too large for memory (a 1e9 m segment used to end in MemoryError or the OOM killer)."""
     if not length <= MAX_LAP_LENGTH_M:
         raise TrackError(f"track {name!r}: lap length {length:.6g} m is longer than any circuit "
@@ -195,8 +195,8 @@ def track_from_segments(types, lengths_m, radii_m, *, upsample=16, window=20,
     the arcs and straights (without the smoothing), which closes if the layout does.
     """
     upsample, window = _count(upsample, "upsample"), _count(window, "window")
-    straight_radius = _positive(straight_radius_m, "straight_radius_m")
-    base_step = _positive(base_step_m, "base_step_m")
+    straight_radius = positive_number(straight_radius_m, "straight_radius_m")
+    base_step = positive_number(base_step_m, "base_step_m")
     types, lengths, radii = list(types), list(lengths_m), list(radii_m)
     if not len(types) == len(lengths) == len(radii):
         raise TrackError(f"track {name!r}: types, lengths_m and radii_m differ in length "
@@ -210,14 +210,14 @@ def track_from_segments(types, lengths_m, radii_m, *, upsample=16, window=20,
         kind_key = str(kind).strip().lower()
         if kind_key not in SEGMENT_TYPES:
             raise TrackError(f"{where}: unknown type {kind!r} (expected straight, left or right)")
-        length.append(_positive(seg_length, f"{where}: length_m"))
+        length.append(positive_number(seg_length, f"{where}: length_m"))
         direction.append(SEGMENT_TYPES[kind_key])
         radius.append(straight_radius if kind_key == "straight"
-                      else _positive(seg_radius, f"{where}: radius_m"))
+                      else positive_number(seg_radius, f"{where}: radius_m"))
     direction, length, radius = map(np.asarray, (direction, length, radius))
     starts = np.concatenate([[0.0], np.cumsum(length)])
     lap = float(starts[-1])
-    _check_grid(lap, base_step / upsample, name)
+    check_grid(lap, base_step / upsample, name)
 
     # Coarse piecewise-constant samples at the centres of equal cells of each segment.
     cells = np.maximum(1, np.round(length / base_step).astype(int))
@@ -229,14 +229,14 @@ def track_from_segments(types, lengths_m, radii_m, *, upsample=16, window=20,
     s = np.arange(n) * (lap / n)
     fine_radius = np.interp(s, coarse_s, radius[segment_of], period=lap)
     fine_direction = np.interp(s, coarse_s, direction[segment_of].astype(float), period=lap)
-    mean_radius = _circular_rolling_mean(fine_radius, window)
-    sign = np.where(_circular_rolling_mean(fine_direction, window) >= 0.0, 1.0, -1.0)
+    mean_radius = circular_rolling_mean(fine_radius, window)
+    sign = np.where(circular_rolling_mean(fine_direction, window) >= 0.0, 1.0, -1.0)
 
     x, y = _arc_geometry(s, starts, direction / np.where(direction == 0, np.inf, radius))
     return Track(name, s, sign / mean_radius, x=x, y=y, closed=True)
 
 
-def _circular_rolling_mean(values: np.ndarray, window: int) -> np.ndarray:
+def circular_rolling_mean(values: np.ndarray, window: int) -> np.ndarray:
     """Centred pandas rolling mean on a closed lap: the ends borrow from each other."""
     if window == 1:
         return values.copy()

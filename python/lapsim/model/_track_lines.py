@@ -12,7 +12,7 @@ from scipy import interpolate
 from lapsim.errors import TrackError
 from lapsim.model._closed_line import ClosedLineFit, fit_closed_line, remove_lap_drift
 from lapsim.model._geodesy import local_tangent_plane
-from lapsim.model._track import Track, _check_grid, _circular_rolling_mean, _positive
+from lapsim.model._track import Track, check_grid, circular_rolling_mean, positive_number
 
 __all__ = ["track_from_xy", "track_from_latlon", "elevation_profile", "track_from_line"]
 
@@ -67,14 +67,14 @@ def elevation_profile(s_points, altitude, s, length):
     altitude = altitude - (altitude[-1] - altitude[0]) * s_points / length
     on_grid = np.interp(s, s_points, altitude, period=length)
     samples = max(1, round(ELEVATION_WINDOW_M / (length / s.size)))
-    return _circular_rolling_mean(on_grid, samples | 1)  # odd window: no half-step shift
+    return circular_rolling_mean(on_grid, samples | 1)  # odd window: no half-step shift
 
 
 def _fit_line(x, y, *, ds, smoothing, closed, gap_tolerance_m, name) -> dict:
     """Spline fit and arc-length resampling shared by the XY and GPS routes."""
     x = np.asarray(x, dtype=float).reshape(-1)
     y = np.asarray(y, dtype=float).reshape(-1)
-    ds = _positive(ds, "ds")
+    ds = positive_number(ds, "ds")
     from_data = isinstance(smoothing, str) and smoothing == "gcv"
     rms = 0.0 if smoothing is None or from_data else float(smoothing)
     if not (math.isfinite(rms) and rms >= 0):
@@ -92,7 +92,7 @@ def _fit_line(x, y, *, ds, smoothing, closed, gap_tolerance_m, name) -> dict:
     spacing = float(np.median(np.hypot(np.diff(x[kept]), np.diff(y[kept]))))
 
     if closed:
-        tolerance = max(20.0, 3.0 * spacing) if gap_tolerance_m is None else _positive(
+        tolerance = max(20.0, 3.0 * spacing) if gap_tolerance_m is None else positive_number(
             gap_tolerance_m, "gap_tolerance_m")
         kept = _drop_lap_overlap(x, y, kept, spacing, tolerance)
         gap = float(np.hypot(x[kept[-1]] - x[kept[0]], y[kept[-1]] - y[kept[0]]))
@@ -107,7 +107,7 @@ def _fit_line(x, y, *, ds, smoothing, closed, gap_tolerance_m, name) -> dict:
         px, py = x[kept], y[kept]
 
     chord = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(px), np.diff(py)))])
-    _check_grid(float(chord[-1]), ds, name)   # before the dense arc-length grid of 8 points per ds
+    check_grid(float(chord[-1]), ds, name)   # before the dense arc-length grid of 8 points per ds
     line = None
     if from_data:
         # the chord of noisy points is only a parameter here; the line's own arc length is the length
@@ -195,7 +195,7 @@ def track_from_line(line: ClosedLineFit, ds: float = 1.0, *, name: str = "") -> 
     Also returns the resampling table (``u`` of each grid point, ``u_dense``/``arc_dense`` to
     map the line's parameter to arc length).
     """
-    ds = _positive(ds, "ds")
+    ds = positive_number(ds, "ds")
     fit = _resample_curve(line.curve, line.period, ds, True, dense_points=int(8 * line.period / min(ds, 1.0)))
     return Track(name, fit["s"], fit["curvature"], x=fit["x"], y=fit["y"], closed=True), fit
 

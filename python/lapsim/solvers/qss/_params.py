@@ -1,5 +1,5 @@
 """The per-sample parameters of the QSS solver: which names ``params`` may override, the neutral
-value of an effect's parameter that is not given, and :func:`_resolve`, which turns a vehicle and
+value of an effect's parameter that is not given, and :func:`resolve_params`, which turns a vehicle and
 ``params`` into validated (N,) arrays and the set of effects that are on.
 """
 
@@ -29,7 +29,7 @@ def _fail(key: str, problem: str) -> VehicleError:
     return VehicleError(f"qss parameter {key!r} {problem}")
 
 
-def _resolve(vehicle, params: Mapping | None) -> tuple[int, dict[str, np.ndarray], set[str]]:
+def resolve_params(vehicle, params: Mapping | None) -> tuple[int, dict[str, np.ndarray], set[str]]:
     """Every per-sample value as an (N,) float array, validated; plus the effects that are on."""
     params = {} if params is None else params
     if not isinstance(params, Mapping):

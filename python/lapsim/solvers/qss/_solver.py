@@ -100,7 +100,7 @@ import numpy as np
 import pandas as pd
 
 from . import _kernel
-from ._params import _resolve  # per-sample values, validated
+from ._params import resolve_params  # per-sample values, validated
 from lapsim.model import DOWNSHIFT_MARGIN, gear_torques, limiter_band, upshift_speed  # the powertrain rule
 from lapsim.model import longitudinal_grip  # the grip rule (the kernel has its numba copy)
 from lapsim.errors import LapsimError, TrackError
@@ -644,7 +644,7 @@ def _boundaries(v_start, v_end) -> tuple[float, float]:
 def _prepare(track, vehicle, params, v_start, v_end):
     """Validated track arrays and per-sample values (shared by qss_batch and solve_qss)."""
     tr = _track_arrays(track)
-    n_samples, values, on = _resolve(vehicle, params)
+    n_samples, values, on = resolve_params(vehicle, params)
     for name, value in (("v_start", v_start), ("v_end", v_end)):
         if value is not None:
             if tr["closed"]:
