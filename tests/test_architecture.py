@@ -59,6 +59,21 @@ def test_no_module_reaches_into_another_subpackage_private_parts():
     assert offences == []
 
 
+def test_no_module_imports_another_modules_underscore_name():
+    """Issue 10: a helper that other modules use has a public name in its (private) module;
+    importing a private module of one's own subpackage (``from lapsim.calibrate import _lsq``)
+    is fine."""
+    def is_module(module: str, name: str) -> bool:
+        folder = PACKAGE.parent.joinpath(*module.split("."))
+        return (folder / f"{name}.py").is_file() or (folder / name / "__init__.py").is_file()
+
+    offences = [f"{path.relative_to(PACKAGE)}:{line} imports {module}.{n}"
+                for path in MODULES for module, names, line in _imports(path, top_level_only=False)
+                if module.startswith("lapsim")
+                for n in names if n.startswith("_") and not n.startswith("__") and not is_module(module, n)]
+    assert offences == [], "\n".join(offences)
+
+
 def test_subpackages_import_each_other_without_cycles():
     graph: dict[str, set[str]] = {}
     for path in MODULES:
