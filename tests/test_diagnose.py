@@ -183,7 +183,9 @@ def test_hidden_effect_is_found(effect, base_car, tmp_path):
 # held-out residual after cornering_drag (found within 0.2 %) that downforce 0.27 m^2 cuts by
 # 10.6 % against the 10 % threshold. The lap-to-lap noise floor cannot see a circuit error
 # common to every lap; the diagnosis does not yet know how uncertain a logged circuit is.
-GPS_NOT_MET = {"cornering_drag": "a second effect (downforce) fits the logged circuit's error: gain 0.106 vs 0.10"}
+GPS_NOT_MET = {"cornering_drag": "a second effect (downforce, step gain 0.118 vs 0.10) fits the logged circuit's "
+                                  "curvature ripple on the fast arcs (apex radii 128.0 and 213.1 m for 130 and 220 m; "
+                                  "on the true circuit only cornering_drag is taken)"}
 
 
 @pytest.mark.slow
