@@ -150,12 +150,13 @@ def hide_and_diagnose(effect, base_car, tmp_path, sensors=None):
     assert len(laps) == 3
     fastest = min(laps, key=lambda lap: lap.lap_time)
     track = track_from_log(fastest, ds=1.0) if sensors else track_with_log_elevation(circuit, fastest)
-    result = diagnose(track, car, laps, variant_fmu=tmp_path / "variant.fmu")
+    result = diagnose(track, car, laps, variant_fmu=tmp_path / "variant.fmu", circuit_from_log=bool(sensors))
     summary = result.to_json()
     print(f"\n{effect}: hidden {hidden} seed {seed} -> cause {summary['cause']} value {summary['value']} "
           f"+- {summary['uncertainty']}, FMU RMSE {summary['rmse_before_kmh']:.3f} -> {summary['rmse_after_kmh']:.3f} "
           f"km/h, lap time error {summary['lap_time_error_before_pct']:+.3f} -> "
-          f"{summary['lap_time_error_after_pct']:+.3f} %, noise floor {summary['noise_floor_kmh']:.3f}")
+          f"{summary['lap_time_error_after_pct']:+.3f} %, noise floor {summary['noise_floor_kmh']:.3f}, "
+          f"circuit noise {summary['circuit_noise_kmh']:.3f}")
     return hidden, result, summary
 
 
@@ -183,18 +184,39 @@ def test_hidden_effect_is_found(effect, base_car, tmp_path):
 # held-out residual after cornering_drag (found within 0.2 %) that downforce 0.27 m^2 cuts by
 # 10.6 % against the 10 % threshold. The lap-to-lap noise floor cannot see a circuit error
 # common to every lap; the diagnosis does not yet know how uncertain a logged circuit is.
-GPS_NOT_MET = {"cornering_drag": "a second effect (downforce, step gain 0.118 vs 0.10) fits the logged circuit's "
-                                  "curvature ripple on the fast arcs (apex radii 128.0 and 213.1 m for 130 and 220 m; "
-                                  "on the true circuit only cornering_drag is taken)"}
+@pytest.mark.slow
+@pytest.mark.parametrize("effect", list(CASES))
+def test_hidden_effect_is_found_through_1_m_of_gps_noise(effect, base_car, tmp_path):
+    """Issue 17: the same causes when the logger's GPS has 1.0 m of white noise per axis (20 Hz)
+    and the circuit, elevation included, comes from that log.  (Without the circuit's own noise
+    in the floor, downforce was taken after cornering drag: it fitted the curvature ripple that
+    the log's circuit has on its fast arcs, step gain 0.118 against 0.10.)"""
+    check_named(effect, *hide_and_diagnose(effect, base_car, tmp_path, SensorModel(gps_white_m=1.0)))
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("effect", [pytest.param(e, marks=pytest.mark.xfail(reason=GPS_NOT_MET[e], strict=True))
-                                    if e in GPS_NOT_MET else e for e in CASES])
-def test_hidden_effect_is_found_through_1_m_of_gps_noise(effect, base_car, tmp_path):
-    """Issue 17: the same causes when the logger's GPS has 1.0 m of white noise per axis (20 Hz)
-    and the circuit, elevation included, comes from that log."""
-    check_named(effect, *hide_and_diagnose(effect, base_car, tmp_path, SensorModel(gps_white_m=1.0)))
+@pytest.mark.parametrize("gps_white_m", [1.0, 0.3])
+def test_circuit_noise_is_what_the_circuit_from_the_log_costs_against_the_true_one(base_car, tmp_path, gps_white_m):
+    # the reference is independent of the estimate: the car's QSS lap on the circuit built from
+    # all three laps against its lap on the circuit the log was driven on
+    from lapsim.calibrate import circuit_noise_kmh
+    from lapsim.solvers.qss import solve_qss
+
+    circuit = diagnosis_circuit_driven()
+    session = synthesize(circuit, base_car, laps=3, seed=11, sensors=SensorModel(gps_white_m=gps_white_m))
+    laps = split_laps(read_log(write_synthetic_log(tmp_path / "log.csv", session)))
+    from_log = track_from_log(laps[0], ds=1.0)
+
+    def speed(track):
+        table = solve_qss(track, base_car).table
+        grid = np.linspace(0.0, 1.0, 3000, endpoint=False)
+        return np.interp(grid, table["s"].to_numpy() / track.length, table["v"].to_numpy(), period=1.0)
+
+    actual = 3.6 * float(np.sqrt(np.mean((speed(from_log) - speed(circuit)) ** 2)))
+    estimate = circuit_noise_kmh(from_log, base_car, laps)
+    print(f"\nGPS {gps_white_m} m: circuit noise estimate {estimate:.3f} km/h, actual {actual:.3f}")
+    assert 0.5 <= estimate / actual <= 2.0
+    assert circuit_noise_kmh(from_log, base_car, laps[:1]) == 0.0
 
 
 # Pairs hidden together: both must be named (in either order), each value within 25 % and the

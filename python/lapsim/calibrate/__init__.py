@@ -29,7 +29,7 @@ from ._estimate import (
     train_test_checks,
 )
 from ._lsq import Covariance, correlation_length, covariance, fd_jacobian
-from ._diagnose import diagnose, laps_on_grid, track_with_log_elevation
+from ._diagnose import circuit_noise_kmh, diagnose, laps_on_grid, track_with_log_elevation
 from ._diagnose_report import candidates_figure, diagnosis_html
 
 __all__ = [
@@ -48,6 +48,7 @@ __all__ = [
     "correlation_length",
     "covariance",
     "density_estimate",
+    "circuit_noise_kmh",
     "diagnose",
     "diagnosis_html",
     "explore",

@@ -18,7 +18,8 @@
    model must earn each parameter. The selection stops when no candidate earns its
    parameters, after ``MAX_EFFECTS`` effects, or when the current model's held-out error is
    within ``NOISE_FACTOR`` of the noise floor (the lap-to-lap scatter of the measured laps
-   themselves): there is nothing left to explain. The first round (every candidate alone) is
+   themselves and, for a circuit built from their GPS, the error its own noise causes, which
+   is common to every lap: :func:`circuit_noise_kmh`): there is nothing left to explain. The first round (every candidate alone) is
    kept as the candidates table.
 4. The answer: ``cause`` is the name of the one effect chosen, the list of names when several
    are, ``none`` when the base model is already at the noise floor, ``unexplained`` when it is
@@ -38,6 +39,7 @@ import dataclasses
 import math
 import shutil
 import tempfile
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -47,6 +49,7 @@ from lapsim.analysis import compare_lap, grip_envelope, measured_on_grid, speed_
 from lapsim.build import LIBRARY_NAME, MODELICA_DIR
 from lapsim.calibrate import _lsq as lsq
 from lapsim.errors import LapsimError
+from lapsim.logs import track_from_log
 from lapsim.model import EFFECT_PARAMETERS, EFFECTS
 from lapsim.solvers.fmu import CarFmu, checked_fmu_lap, extended_parameters
 from lapsim.solvers.qss import qss_batch, solve_qss
@@ -187,6 +190,7 @@ class Diagnosis:
     holdout_phases: list[dict] = field(default_factory=list)
     envelope: list[dict] = field(default_factory=list)  # G-G by speed band: log, base, extended
     reported: dict[str, str] = field(default_factory=dict)  # effect -> its reported parameter
+    circuit_noise_kmh: float = 0.0  # what the noise of a circuit built from the laps costs (0: given)
 
     @property
     def causes(self) -> list[str]:
@@ -218,6 +222,7 @@ class Diagnosis:
             "qss_train_rmse_before_kmh": self.base.train_rmse_kmh,
             "qss_train_rmse_after_kmh": final.train_rmse_kmh if final else self.base.train_rmse_kmh,
             "noise_floor_kmh": self.noise_floor_kmh,
+            "circuit_noise_kmh": self.circuit_noise_kmh,
             "base_calibration": {"values": self.base.values, "uncertainty": self.base.uncertainty},
             "final_model": ({"effects": list(final.effects), "values": final.values,
                              "uncertainty": final.uncertainty} if final else None),
@@ -508,6 +513,34 @@ def noise_floor_kmh(measured: list[Measured]) -> float:
     return float(np.mean(values))
 
 
+def circuit_noise_kmh(track, vehicle, laps) -> float:
+    """The speed RMSE that the noise of a circuit built from the laps' GPS costs.
+
+    That noise is common to every lap, so the lap-to-lap floor cannot see it, and an effect can
+    be fitted to it (downforce to curvature ripple on fast arcs).  The circuit is built again from
+    each lap alone; the car's QSS laps on two of them differ by sqrt(2) times one lap's circuit
+    noise (their RMS speed difference by distance, averaged over the pairs), and the circuit
+    from all n laps carries about 1/sqrt(n) of it: on a synthetic 3-lap log with 1 m of GPS
+    noise 0.23 km/h, where the circuit from all laps against the true one gave 0.27.
+    0 with fewer than two laps, or when a lap alone gives no circuit.
+    """
+    if len(laps) < 2:
+        return 0.0
+    grid = np.linspace(0.0, 1.0, max(int(track.length / track.ds), 100), endpoint=False)
+    speeds = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")    # the circuit's own warnings were said once already
+        for lap in laps:
+            try:
+                alone = track_from_log(lap, track.ds, laps=[lap])
+            except LapsimError:
+                return 0.0
+            table = solve_qss(alone, vehicle).table
+            speeds.append(np.interp(grid, table["s"].to_numpy() / alone.length, table["v"].to_numpy(), period=1.0))
+    pairs = [math.sqrt(float(np.mean((a - b) ** 2))) for i, a in enumerate(speeds) for b in speeds[i + 1:]]
+    return KMH * float(np.mean(pairs)) / math.sqrt(2.0) / math.sqrt(len(laps))
+
+
 def select_effects(track, vehicle, base: Fit, usable: list[Candidate], training, holdout, floor: float,
                    say=lambda message: None) -> tuple[list[Fit], list[dict], Fit | None]:
     """Forward selection (module docstring, step 3).
@@ -560,8 +593,12 @@ def select_effects(track, vehicle, base: Fit, usable: list[Candidate], training,
 
 
 def diagnose(track, vehicle, laps, holdout_laps=None, *, fmu_check: bool = True, variant_fmu=None,
-             progress=None) -> Diagnosis:
-    """Diagnose ``vehicle`` against the logged ``laps`` on ``track`` (see the module docstring)."""
+             progress=None, circuit_from_log: bool = False) -> Diagnosis:
+    """Diagnose ``vehicle`` against the logged ``laps`` on ``track`` (see the module docstring).
+
+    ``circuit_from_log``: ``track`` was built from these laps' GPS (``track_from_log``); the
+    speed error its noise causes (:func:`circuit_noise_kmh`) is added to the lap-to-lap floor.
+    """
     if not laps:
         raise LapsimError("diagnose needs at least one logged lap")
     laps = sorted(laps, key=lambda lap: lap.lap_time)
@@ -573,6 +610,8 @@ def diagnose(track, vehicle, laps, holdout_laps=None, *, fmu_check: bool = True,
     else:  # one lap: fit on two sectors, score on the third, in turn
         training, holdout = _sector_folds(train_laps[0], track)
     floor = noise_floor_kmh(laps_on_grid(laps, track)) if len(laps) > 1 else 0.0
+    circuit = circuit_noise_kmh(track, vehicle, laps) if circuit_from_log else 0.0
+    total_floor = math.hypot(floor, circuit)     # what no model of the car can beat on this circuit
 
     say = progress or (lambda message: None)
     say("calibrating the base model")
@@ -585,13 +624,13 @@ def diagnose(track, vehicle, laps, holdout_laps=None, *, fmu_check: bool = True,
             skipped[candidate.effect] = reason
         else:
             usable.append(candidate)
-    first_round, steps, final = select_effects(track, vehicle, base, usable, training, holdout, floor, say)
+    first_round, steps, final = select_effects(track, vehicle, base, usable, training, holdout, total_floor, say)
 
     if final is not None:
         cause = final.effects[0] if len(final.effects) == 1 else list(final.effects)
-    elif floor > 0 and base.holdout_kmh <= NOISE_FACTOR * floor:
+    elif total_floor > 0 and base.holdout_kmh <= NOISE_FACTOR * total_floor:
         cause = "none"
-    elif floor == 0 and base.train_rmse_kmh < 2.0:
+    elif total_floor == 0 and base.train_rmse_kmh < 2.0:
         cause = "none"
     else:
         cause = "unexplained"
@@ -604,7 +643,7 @@ def diagnose(track, vehicle, laps, holdout_laps=None, *, fmu_check: bool = True,
     held_phases = phase_table(track, holdout[0], before, after) if held_laps else []
     result = Diagnosis(cause, base, first_round, skipped, phases, worst_places(track, reference, before), floor,
                        steps=steps, final=final, holdout_phases=held_phases,
-                       reported={c.effect: c.reported for c in usable})
+                       reported={c.effect: c.reported for c in usable}, circuit_noise_kmh=circuit)
     result.extended_vehicle = extended
     models = {"base": base.vehicle, **({"extended": extended} if final else {})}
     result.envelope = envelope_comparison(track, train_laps[0], models)

@@ -100,7 +100,8 @@ def diagnosis_html(diagnosis: Diagnosis, track, measured: Measured, title: str, 
     key_numbers = {k: summary[k] for k in ("cause", "parameter", "value", "uncertainty", "rmse_before_kmh",
                                            "rmse_after_kmh", "lap_time_error_before_pct",
                                            "lap_time_error_after_pct", "qss_holdout_rmse_before_kmh",
-                                           "qss_holdout_rmse_after_kmh", "noise_floor_kmh")}
+                                           "qss_holdout_rmse_after_kmh", "noise_floor_kmh",
+                                           "circuit_noise_kmh")}
     key_numbers["cause"] = cause_label(key_numbers["cause"])
     rows = pd.DataFrame([{"effect": c["effect"], "held-out RMSE [km/h]": c["holdout_rmse_kmh"],
                           "gain": c["gain"], "significant": c["significant"],

@@ -66,7 +66,8 @@ def run(args) -> int:
     scratch = tempfile.TemporaryDirectory(prefix="lapsim-diagnose-")
     with scratch:
         result = diagnose(track, vehicle, laps, holdout, fmu_check=not args.no_fmu_check,
-                          variant_fmu=Path(scratch.name) / fmu_out.name, progress=say)
+                          variant_fmu=Path(scratch.name) / fmu_out.name, progress=say,
+                          circuit_from_log=track_source.startswith("from the log"))
         fmu_bytes = result.variant_fmu.read_bytes() if result.variant_fmu else None
     if fmu_bytes is not None:
         result.variant_fmu = fmu_out
