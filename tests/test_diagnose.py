@@ -195,6 +195,19 @@ def test_hidden_effect_is_found_through_1_m_of_gps_noise(effect, base_car, tmp_p
 
 
 @pytest.mark.slow
+def test_a_control_log_from_a_wandering_gps_is_none_on_its_own_circuit(base_car, tmp_path):
+    # the default logger (Gauss-Markov GPS error 0.4 m, accelerometer and speed noise), nothing
+    # hidden, the circuit from the log: its noise is no effect (without the circuit's noise in
+    # the floor this answered "unexplained", friction_ellipse gaining 0.27 on the ripple)
+    session = synthesize(diagnosis_circuit_driven(), base_car, laps=3, seed=2, sensors=SensorModel())
+    laps = split_laps(read_log(write_synthetic_log(tmp_path / "log.csv", session)))
+    track = track_from_log(min(laps, key=lambda lap: lap.lap_time), ds=1.0)
+    summary = diagnose(track, base_car, laps, fmu_check=False, circuit_from_log=True).to_json()
+    assert summary["cause"] == "none", summary["steps"]
+    assert summary["circuit_noise_kmh"] > 0
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("gps_white_m", [1.0, 0.3])
 def test_circuit_noise_is_what_the_circuit_from_the_log_costs_against_the_true_one(base_car, tmp_path, gps_white_m):
     # the reference is independent of the estimate: the car's QSS lap on the circuit built from
