@@ -397,8 +397,8 @@ def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, 
 
 
 #: rows of a lap's work array (see :func:`workspace`)
-(W_MK, W_MKH, W_Z0, W_FG, W_Z0H, W_FGH, W_CHH, W_SHH, W_CEIL, W_REM) = range(10)
-N_WORK = 10
+(W_MK, W_MKH, W_Z0, W_FG, W_Z0H, W_FGH, W_CEIL, W_REM) = range(8)
+N_WORK = 8
 
 
 @njit(cache=True, error_model="numpy")
@@ -421,10 +421,11 @@ def _halves_into(x, closed, out):
 
 
 @njit(cache=True, error_model="numpy")
-def lap(p, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2, V, GP,
-        W, CL):
+def lap(p, flags, absk, absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2,
+        v_end2, V, GP, W, CL):
     """One lap of the sample with parameters ``p``: fills V (q at every point) and GP (engaged
-    gear index, with shift_time), returns the lap time.  ``W``, ``CL``: its work arrays
+    gear index, with shift_time), returns the lap time.  ``absk_h``, ``CHh``, ``SHh``: the track
+    terms in the middle of each step (the same for every sample); ``W``, ``CL``: its work arrays
     (:func:`workspace`)."""
     n = absk.size
     m = p[M]
@@ -441,10 +442,6 @@ def lap(p, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds,
             FG[i] = p[MG] * (t * c)
         _halves_into(Z0, closed, Z0h)
         _halves_into(FG, closed, FGh)
-    CHh, SHh = W[W_CHH], W[W_SHH]
-    if flags[F_WIND]:
-        _halves_into(CH, closed, CHh)
-        _halves_into(SH, closed, SHh)
     # 1. corner limits
     for i in range(n):
         z0 = Z0[i] if flags[F_GRADE] else p[MG]
@@ -508,8 +505,8 @@ def lap(p, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds,
 
 
 @njit(cache=True, error_model="numpy")
-def _samples(first, step, P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2,
-             v_end2, times, speed, keep_speed):
+def _samples(first, step, P, flags, absk, absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed,
+             v_start2, v_end2, times, speed, keep_speed):
     """:func:`lap` of rows first, first + step, ... of P into times (and speed if keep_speed),
     with one set of work arrays for all of them."""
     n = absk.size
@@ -517,7 +514,7 @@ def _samples(first, step, P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, 
     GP = np.zeros(n if flags[F_SHIFT] else 0, dtype=np.int64)
     W, CL = workspace(n)
     for k in range(first, P.shape[0], step):
-        times[k] = lap(P[k], flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed,
+        times[k] = lap(P[k], flags, absk, absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed,
                        v_start2, v_end2, V, GP, W, CL)
         if keep_speed:
             for i in range(n):
@@ -525,19 +522,19 @@ def _samples(first, step, P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, 
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def batch(P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
+def batch(P, flags, absk, absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
           times, speed, keep_speed, threads):
     """:func:`lap` for every row of P (prange over interleaved shares of the samples, one per
     thread); speed (N, n) filled if keep_speed."""
     shares = max(1, min(P.shape[0], threads))
     for c in prange(shares):
-        _samples(c, shares, P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed,
+        _samples(c, shares, P, flags, absk, absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed,
                  v_start2, v_end2, times, speed, keep_speed)
 
 
 @njit(cache=True, error_model="numpy")
-def batch_serial(P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
-                 times, speed, keep_speed):
+def batch_serial(P, flags, absk, absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2,
+                 v_end2, times, speed, keep_speed):
     """:func:`batch` on one thread (inside worker processes: no threading layer after a fork)."""
-    _samples(0, 1, P, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2, v_end2,
-             times, speed, keep_speed)
+    _samples(0, 1, P, flags, absk, absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2,
+             v_end2, times, speed, keep_speed)

@@ -429,6 +429,8 @@ class _Setup:
                 h = _heading_of(tr)
                 self.ch = np.cos(h)
                 self.sh = np.sin(h)
+                # in the middle of each step: the midpoint stages' (once, not per sample)
+                self.ch_h, self.sh_h = _halves(self.ch, self.closed), _halves(self.sh, self.closed)
 
     def _set_drive_effects(self, val, vehicle, on: set, ifr) -> None:
         """The effects on the driven car: rotating inertia, traction limit and shift time."""
@@ -489,7 +491,8 @@ def _forces(su: _Setup, idx: np.ndarray, q: np.ndarray, half: bool = False) -> d
         z0, fg = su.mg, 0.0
     fz = z0 + su.cz * q
     if su.wind_on:
-        vr = np.sqrt(q) + (su.wc * terms(su.ch) + su.ws * terms(su.sh))
+        ch, sh = (su.ch_h[idx], su.sh_h[idx]) if half else (su.ch[idx], su.sh[idx])
+        vr = np.sqrt(q) + (su.wc * ch + su.ws * sh)
         fd = su.cd * (vr * np.abs(vr))
     else:
         fd = su.cd * q
@@ -626,14 +629,14 @@ def _kernel_inputs(su: _Setup) -> tuple:
     if su.grade_on:
         put(k.GSCALE, su.scale)
         grade = np.ascontiguousarray(su.grade, dtype=float)
-    CH = SH = empty
+    CH = SH = CHh = SHh = empty
     if su.wind_on:
         put(k.WC, su.wc)
         put(k.WS, su.ws)
-        CH, SH = su.ch, su.sh
+        CH, SH, CHh, SHh = su.ch, su.sh, su.ch_h, su.sh_h
     assert su.absk.size == n
-    return P, flags, (su.absk, su.absk_h, grade, CH, SH, G, S, GEAR, H, HS, float(su.band), su.gr2, float(su.ds),
-                      bool(su.closed))
+    return P, flags, (su.absk, su.absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, H, HS, float(su.band), su.gr2,
+                      float(su.ds), bool(su.closed))
 
 
 def _boundaries(v_start, v_end) -> tuple[float, float]:
