@@ -384,9 +384,10 @@ def test_a_coarse_grid_keeps_the_curvature_in_the_middle_of_its_steps():
     # cut again: still from what the fine track knew (its points and its middles)
     twice = coarse.resampled(10.0)
     np.testing.assert_allclose(twice.curvature_mid, bump(twice.s + 5.0), atol=1e-3)
-    # a track built on its own grid: the mean of the two points; an open one ends on its last
+    # a track built on its own grid has none (QSS takes the mean of the two points); an open
+    # one cut coarser ends on its last point
     plain = Track("plain", np.arange(5.0), [0.0, 1.0, 3.0, 1.0, 0.0], closed=False)
-    np.testing.assert_array_equal(plain.midpoint_curvature(), [0.5, 2.0, 2.0, 0.5, 0.0])
+    assert plain.curvature_mid is None
     assert plain.resampled(2.0).curvature_mid[-1] == 0.0
     with pytest.raises(TrackError, match="curvature_mid has 2 points"):
         Track("x", [0.0, 1.0, 2.0], [0, 0, 0], curvature_mid=[0, 0])

@@ -19,8 +19,8 @@
    parameters, after ``MAX_EFFECTS`` effects, or when the current model's held-out error is
    within ``NOISE_FACTOR`` of the noise floor (the lap-to-lap scatter of the measured laps
    themselves and, for a circuit built from their GPS, the error its own noise causes, which
-   is common to every lap: :func:`circuit_noise_kmh`): there is nothing left to explain. The first round (every candidate alone) is
-   kept as the candidates table.
+   is common to every lap: :func:`circuit_noise_kmh`): there is nothing left to explain. The
+   first round (every candidate alone) is kept as the candidates table.
 4. The answer: ``cause`` is the name of the one effect chosen, the list of names when several
    are, ``none`` when the base model is already at the noise floor, ``unexplained`` when it is
    not and no candidate earns its parameters. ``steps`` gives each round's gain.

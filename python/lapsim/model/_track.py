@@ -110,15 +110,6 @@ class Track:
         return Track(self.name, s_new, resample(self.curvature), resample(self.elevation),
                      resample(self.x), resample(self.y), self.closed, k_mid)
 
-    def midpoint_curvature(self) -> np.ndarray:
-        """Curvature in the middle of each step (the last point's own on an open track)."""
-        if self.curvature_mid is not None:
-            return self.curvature_mid
-        nxt = np.roll(self.curvature, -1)
-        if not self.closed:
-            nxt[-1] = self.curvature[-1]
-        return 0.5 * (self.curvature + nxt)
-
     def grade(self) -> np.ndarray:
         """d(elevation)/ds [-] (tan of the slope); zeros without elevation."""
         if self.elevation is None:
