@@ -403,7 +403,7 @@ def coast_mask(s: Samples, gears: GearFit | None) -> np.ndarray:
         moving[1:-1] = np.abs(x[2:] - x[:-2]) > GEAR_STABLE
         m &= ~moving
     # drop the first and last 0.15 s of each phase: the pedals are moving there
-    k = max(1, int(round(0.25 / s.dt)))
+    k = max(1, int(round(0.15 / s.dt)))
     out = np.zeros(s.n, bool)
     for a, b in runs(m):
         if b - a + 1 > 2 * k:
