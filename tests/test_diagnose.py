@@ -208,6 +208,14 @@ def test_a_control_log_from_a_wandering_gps_is_none_on_its_own_circuit(base_car,
 
 
 @pytest.mark.slow
+def test_one_lap_whose_circuit_alone_goes_wrong_does_not_hide_an_effect(base_car, tmp_path):
+    # 10 Hz GPS with 1 m of noise: one lap alone gives a circuit far off (the mean over the
+    # laps made the circuit noise 36.7 km/h and the hidden downforce "none"); the median does not
+    check_named("downforce", *hide_and_diagnose("downforce", base_car, tmp_path,
+                                                SensorModel(gps_white_m=1.0, gps_rate_hz=10)))
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("gps_white_m", [1.0, 0.3])
 def test_circuit_noise_is_what_the_circuit_from_the_log_costs_against_the_true_one(base_car, tmp_path, gps_white_m):
     # the reference is independent of the estimate: the car's QSS lap on the circuit built from

@@ -517,28 +517,36 @@ def circuit_noise_kmh(track, vehicle, laps) -> float:
     """The speed RMSE that the noise of a circuit built from the laps' GPS costs.
 
     That noise is common to every lap, so the lap-to-lap floor cannot see it, and an effect can
-    be fitted to it (downforce to curvature ripple on fast arcs).  The circuit is built again from
-    each lap alone; the car's QSS laps on two of them differ by sqrt(2) times one lap's circuit
-    noise (their RMS speed difference by distance, averaged over the pairs), and the circuit
-    from all n laps carries about 1/sqrt(n) of it: on a synthetic 3-lap log with 1 m of GPS
-    noise 0.23 km/h, where the circuit from all laps against the true one gave 0.27.
-    0 with fewer than two laps, or when a lap alone gives no circuit.
+    be fitted to it (downforce to curvature ripple on fast arcs).  The circuit is built again
+    from each lap alone and the car's QSS lap on it compared, by distance, with its lap on
+    ``track`` (the circuit from all n laps): with one lap's circuit noise s, that difference is
+    s sqrt(1 - 1/n) and the circuit from all laps carries s / sqrt(n), so the answer is the
+    difference over sqrt(n - 1).  The median over the laps, so that one lap whose circuit alone
+    goes wrong (10 Hz GPS with 1 m of noise) does not make every effect look like noise.  On a
+    synthetic 3-lap log with 1 m of GPS noise it gives 0.6-0.8 of what the circuit from all laps
+    costs against the true circuit.  0 with fewer than two laps.
     """
     if len(laps) < 2:
         return 0.0
     grid = np.linspace(0.0, 1.0, max(int(track.length / track.ds), 100), endpoint=False)
-    speeds = []
+
+    def speed(circuit):
+        table = solve_qss(circuit, vehicle).table
+        return np.interp(grid, table["s"].to_numpy() / circuit.length, table["v"].to_numpy(), period=1.0)
+
+    reference = speed(track)
+    differences = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")    # the circuit's own warnings were said once already
         for lap in laps:
             try:
                 alone = track_from_log(lap, track.ds, laps=[lap])
             except LapsimError:
-                return 0.0
-            table = solve_qss(alone, vehicle).table
-            speeds.append(np.interp(grid, table["s"].to_numpy() / alone.length, table["v"].to_numpy(), period=1.0))
-    pairs = [math.sqrt(float(np.mean((a - b) ** 2))) for i, a in enumerate(speeds) for b in speeds[i + 1:]]
-    return KMH * float(np.mean(pairs)) / math.sqrt(2.0) / math.sqrt(len(laps))
+                continue                   # no circuit from this lap alone: it tells nothing
+            differences.append(math.sqrt(float(np.mean((speed(alone) - reference) ** 2))))
+    if len(differences) < 2:
+        return 0.0
+    return KMH * float(np.median(differences)) / math.sqrt(len(laps) - 1)
 
 
 def select_effects(track, vehicle, base: Fit, usable: list[Candidate], training, holdout, floor: float,
