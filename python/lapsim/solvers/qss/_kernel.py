@@ -35,6 +35,8 @@ Q_FLOOR = 1e-4          # (0.01 m/s)^2: a speed floor so that an impossible hill
 # sqrt(F_max^2 - F_y^2), rises from zero like a square root, and one more pass of the
 # midpoint stage follows it much better on a coarse grid (Fuji at 5 m: -0.13 % -> -0.10 %).
 MIDPOINT_PASSES = 2
+# The corner-limit Newton's last step, relative to q (see _corner_limit)
+NEWTON_LAST_STEP = 1e-7
 MAX_LAPS = 12           # closed-lap passes stop when periodic, at the latest after this many
 
 # columns of the per-sample parameter matrix P
@@ -220,28 +222,71 @@ def _corner_limit(p, flags, mk, z0, fg, wind):
         return min(q, q_cap)
     den = mk - mu * p[CZ]
     q = min(mu * z0 / den if den > 0.0 else math.inf, q_cap)
-    f0, _ = _usage_and_slope(p, flags, mk, z0, fg, wind, q)
-    if not f0 > 0.0:
+    fa, dfa = _usage_and_slope(p, flags, mk, z0, fg, wind, q)
+    if not fa > 0.0:
         return q
-    fa0, _ = _usage_and_slope(p, flags, mk, z0, fg, wind, 0.0)
-    if fa0 >= 0.0:             # cannot even stand still (grade steeper than the grip)
+    # f(0) >= 0: the car cannot even stand still (grade steeper than the grip); in closed
+    # form, |F_res(0)| >= mu_x F_z, so that no evaluation of f is spent on it
+    fres0 = p[U0] * z0 + fg + (p[CD] * wind * abs(wind) if flags[F_WIND] else 0.0)
+    mux = (p[MU_T] if fres0 >= 0.0 else p[MU_B]) if flags[F_ELLIPSE] else mu
+    if abs(fres0) >= mux * z0:
         return Q_FLOOR
     lo, hi = 0.0, q
     for _ in range(200):
-        fa, dfa = _usage_and_slope(p, flags, mk, z0, fg, wind, q)
         if fa > 0.0:
             hi = q
         else:
             lo = q
         qn = q - fa / dfa
+        # Newton converges quadratically here: after a step of 1e-6 q the error left is of
+        # the order of 1e-12 q, so that step is the last and f is not evaluated again there.
+        # Tested before the bracket, because a last step that lands on lo would otherwise
+        # fall back to bisection (30 more evaluations)
+        if abs(qn - q) <= NEWTON_LAST_STEP * q or fa == 0.0:
+            return qn if lo <= qn <= hi else q
         if not (lo < qn < hi):
             qn = 0.5 * (lo + hi)
-        # 1e-11: the Newton step that gets there leaves q right to ~1e-20 (1e-13 took one more)
-        done = abs(qn - q) <= 1e-11 * q or fa == 0.0 or hi - lo <= 1e-11 * hi
         q = qn
-        if done:
+        if hi - lo <= 1e-11 * hi:
             break
+        fa, dfa = _usage_and_slope(p, flags, mk, z0, fg, wind, q)
     return q
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _straight_mk(p, flags, z0_lo, z0_hi, fg_lo, fg_hi, wind_max):
+    """The largest m |kappa| at which q_cap lies within the friction circle at every point of
+    the lap (-1 if none does): there :func:`_corner_limit` is q_cap without evaluating f.
+
+    With y = F_y^2 at q_cap, R an upper bound of |F_res| there (the point's grade, its wind and
+    its load taken at their least favourable over the lap) and F the least grip,
+    ``y + (R + F_y^2 / C_alpha)^2 <= F^2`` holds for y up to the positive root of
+    ``y^2 / C_alpha^2 + (1 + 2 R / C_alpha) y + R^2 - F^2``.  On most of a lap's points
+    (straights and fast bends) this saves the corner limit's one evaluation of f.
+    """
+    qc = p[QCAP]
+    cz = p[CZ] if flags[F_DOWN] else 0.0
+    f_least = p[MU] * (z0_lo + cz * qc)
+    v = math.sqrt(qc)
+    if flags[F_WIND]:
+        v_lo = v - wind_max
+        drag_hi, drag_lo = p[CD] * (v + wind_max) ** 2, p[CD] * v_lo * abs(v_lo)
+    else:
+        drag_hi = drag_lo = p[CD] * qc
+    roll = p[U0] + p[U1] * qc
+    res_hi = drag_hi + roll * (z0_hi + cz * qc) + fg_hi
+    res_lo = drag_lo + roll * (z0_lo + cz * qc) + fg_lo
+    r = max(abs(res_hi), abs(res_lo))
+    if not (f_least > r and roll >= 0.0 and z0_lo + cz * qc > 0.0):
+        return -1.0
+    c = p[INV_CA] if flags[F_CDRAG] else 0.0
+    b = 1.0 + 2.0 * r * c
+    cc = r * r - f_least * f_least          # < 0
+    a = c * c
+    y = -cc / b if a == 0.0 else 2.0 * (-cc) / (b + math.sqrt(b * b - 4.0 * a * cc))
+    # a relative margin against rounding: the shortcut must only ever return q_cap where
+    # the evaluation of f would
+    return math.sqrt(y) / qc * (1.0 - 1e-9)
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -443,7 +488,16 @@ def lap(p, flags, absk, absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band
         _halves_into(Z0, closed, Z0h)
         _halves_into(FG, closed, FGh)
     # 1. corner limits
+    mk_straight = -1.0
+    if flags[F_NEWTON] and not flags[F_ELLIPSE]:
+        if flags[F_GRADE]:
+            mk_straight = _straight_mk(p, flags, Z0.min(), Z0.max(), FG.min(), FG.max(), math.hypot(p[WC], p[WS]))
+        else:
+            mk_straight = _straight_mk(p, flags, p[MG], p[MG], 0.0, 0.0, math.hypot(p[WC], p[WS]))
     for i in range(n):
+        if MK[i] <= mk_straight:
+            V[i] = p[QCAP]
+            continue
         z0 = Z0[i] if flags[F_GRADE] else p[MG]
         fg = FG[i] if flags[F_GRADE] else 0.0
         wind = p[WC] * CH[i] + p[WS] * SH[i] if flags[F_WIND] else 0.0

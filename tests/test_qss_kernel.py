@@ -1,0 +1,122 @@
+"""The compiled kernel's shortcuts against their own conditions, evaluated independently.
+
+The kernel skips work where a bound says the answer is known (the corner limit on straights
+and fast bends is q_cap).  A wrong bound would make the car faster than its grip allows on
+some fast bend and nothing else would show it, so each bound is checked here against the
+condition it stands for, written out again in numpy.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from lapsim.solvers.qss import _kernel as K
+
+
+def random_rows(rng, size):
+    """Per-sample parameter rows over a wide range: mass, grip, drag, downforce and lift,
+    cornering drag, rolling resistance, wind, the speed cap."""
+    P = np.zeros((size, K.N_PARAMS))
+    P[:, K.M] = rng.uniform(400.0, 1800.0, size)
+    P[:, K.MG] = P[:, K.M] * 9.81
+    P[:, K.MU] = rng.uniform(0.8, 1.8, size)
+    P[:, K.CD] = rng.uniform(0.1, 0.8, size)
+    P[:, K.CZ] = rng.uniform(-0.4, 2.5, size)
+    P[:, K.INV_CA] = 1.0 / rng.uniform(2e4, 2e5, size)
+    P[:, K.U0] = rng.uniform(0.0, 0.03, size)
+    P[:, K.U1] = rng.uniform(0.0, 2e-5, size)
+    P[:, K.WC] = rng.uniform(-12.0, 12.0, size)
+    P[:, K.WS] = rng.uniform(-12.0, 12.0, size)
+    P[:, K.QCAP] = rng.uniform(30.0, 95.0, size) ** 2
+    return P
+
+
+def flags_of(*on):
+    flags = np.zeros(K.N_FLAGS, dtype=np.bool_)
+    for f in on:
+        flags[f] = True
+    flags[K.F_NEWTON] = True
+    return flags
+
+
+def neutral_when_off(P, flags):
+    """The set-up gives an effect that is off its neutral values (the kernel relies on it)."""
+    if not flags[K.F_DOWN]:
+        P[:, K.CZ] = 0.0
+    if not flags[K.F_CDRAG]:
+        P[:, K.INV_CA] = 0.0
+    if not flags[K.F_WIND]:
+        P[:, K.WC] = P[:, K.WS] = 0.0
+    return P
+
+
+def usage_at(p, flags, mk, z0, fg, wind, q):
+    """F_y^2 + F_res^2 - F_max^2 at q, from the physics (not from the kernel's functions)."""
+    v = math.sqrt(q)
+    fy = mk * q
+    fz = z0 + (p[K.CZ] * q if flags[K.F_DOWN] else 0.0)
+    vr = v + (wind if flags[K.F_WIND] else 0.0)
+    fres = (p[K.CD] * vr * abs(vr) + (p[K.U0] + p[K.U1] * q) * fz + fg
+            + (p[K.INV_CA] * fy * fy if flags[K.F_CDRAG] else 0.0))
+    return fy * fy + fres * fres - (p[K.MU] * fz) ** 2
+
+
+EFFECT_SETS = [
+    (K.F_DOWN,), (K.F_CDRAG,), (K.F_WIND,), (K.F_DOWN, K.F_CDRAG, K.F_WIND),
+    (K.F_GRADE, K.F_DOWN, K.F_CDRAG, K.F_WIND),
+]
+
+
+@pytest.mark.parametrize("on", EFFECT_SETS)
+def test_straight_bound_only_where_q_cap_is_within_the_grip(on):
+    """Below the bound's m |kappa|, q_cap is within the friction circle at every point the
+    lap can have (its grade, its wind and its load drawn within the lap's ranges); and the
+    bound is not empty where most of a lap's points could use it."""
+    rng = np.random.default_rng(sum(on) + 7)
+    flags = flags_of(*on)
+    used = 0
+    for p in neutral_when_off(random_rows(rng, 300), flags):
+        if flags[K.F_GRADE]:
+            t = rng.uniform(-0.12, 0.12, 50)
+            z0 = p[K.MG] / np.sqrt(1 + t * t)
+            fg = p[K.MG] * t / np.sqrt(1 + t * t)
+        else:
+            z0, fg = np.full(50, p[K.MG]), np.zeros(50)
+        heading = rng.uniform(0, 2 * np.pi, 50)
+        wind = p[K.WC] * np.cos(heading) + p[K.WS] * np.sin(heading)
+        bound = K._straight_mk(p, flags, z0.min(), z0.max(), fg.min(), fg.max(), math.hypot(p[K.WC], p[K.WS]))
+        if bound < 0:
+            continue
+        used += 1
+        for i in range(50):
+            for mk in (bound, bound * rng.uniform(0, 1)):
+                assert usage_at(p, flags, mk, z0[i], fg[i], wind[i], p[K.QCAP]) <= 1e-9 * (p[K.MU] * z0[i]) ** 2
+    assert used > 100
+
+
+@pytest.mark.parametrize("on", EFFECT_SETS)
+def test_corner_limit_is_the_root_of_the_grip_condition(on):
+    """The corner-limit Newton (with its last-step rule) lands on brentq's root to 1e-10,
+    or on q_cap when q_cap is within the grip, or on the floor when the car cannot stand."""
+    rng = np.random.default_rng(sum(on) + 11)
+    flags = flags_of(*on)
+    for p in neutral_when_off(random_rows(rng, 200), flags):
+        for _ in range(10):
+            mk = p[K.M] / rng.uniform(8.0, 600.0)
+            fg = p[K.MG] * rng.uniform(-0.1, 0.1) if flags[K.F_GRADE] else 0.0
+            z0 = math.sqrt(p[K.MG] ** 2 - fg * fg)
+            wind = rng.uniform(-1, 1) * math.hypot(p[K.WC], p[K.WS])
+            got = K._corner_limit(p, flags, mk, z0, fg, wind)
+            f = lambda q: usage_at(p, flags, mk, z0, fg, wind, q)   # noqa: E731
+            if f(p[K.QCAP]) <= 0:
+                assert got == pytest.approx(p[K.QCAP], rel=1e-12)
+                continue
+            if f(1e-8) >= 0:
+                assert got == K.Q_FLOOR
+                continue
+            root = brentq(f, 1e-8, p[K.QCAP], xtol=1e-14, rtol=1e-15)
+            assert got == pytest.approx(root, rel=1e-10)
