@@ -1,4 +1,4 @@
-"""The compiled QSS kernel: corner limits, braking (backward) and acceleration (forward) passes.
+"""The compiled QSS kernel: corner limits, acceleration (forward) and braking (backward) passes.
 
 One lap is :func:`lap`; :func:`batch` runs the same function over parameter sets with
 ``prange``.  Everything is in ``q = v^2`` on the track's uniform grid (step ``ds``); the
@@ -12,6 +12,14 @@ effect is a new column, a new flag and a new term where the forces are formed:
   mu (``lapsim.model.longitudinal_grip`` is the same rule in numpy);
 * ``_resistance``: ``F_z`` and the resistances at one point and speed;
 * ``_engine``: the full-load force from the powertrain's table (or per gear).
+
+The order of the passes: the corner limits; the forward pass against them alone; the braking
+pass, which starts only where the forward pass was stopped and ends where it meets it; and the
+forward pass once more over the stretches the braking pass lowered, until it meets the stored
+lap.  The lap is the same as with a braking envelope over the whole lap first (the order
+before), bit for bit on the test cases, but a car accelerates on most of a lap and the braking
+pass no longer integrates over every straight: with grade or wind it could not stop early
+before, and took a third of the lap's time.
 
 The functions that run per point or per step allocate nothing and are compiled with
 ``_nrt=False``: without numba's reference counting they pass arrays without an atomic incref /
@@ -289,53 +297,79 @@ def _straight_mk(p, flags, z0_lo, z0_hi, fg_lo, fg_hi, wind_max):
     return math.sqrt(y) / qc * (1.0 - 1e-9)
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
-def _backward(p, flags, V, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, n, ds, i_from, q, check):
-    """Braking pass from point i_from + 1 down to 0 (mod n); True if it met the stored lap.
-
-    ``q_i = q_j + 2 ds d``, d the deceleration (brakes up to max_brake_force, or the grip
+@njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
+def _braking_step(p, flags, i, j, q, k2, fbmax, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh):
+    """q at point i from which full braking arrives at q at point j = i + 1:
+    ``q_i = q_j + 2 ds d / m``, d the deceleration (brakes up to max_brake_force, or the grip
     left, plus the resistances) evaluated at the middle of the step (explicit midpoint rule:
-    second order, as the acceleration pass).
+    second order, as the acceleration pass)."""
+    # stage 1 at point j, stage 2 at the middle of the step (track terms there: Xh[i])
+    fy = MK[j] * q
+    fz, fres = _resistance(p, flags, j, q, fy, Z0, FG, CH, SH)
+    fb = _grip_capped(p, flags, fz, fy, True, fbmax)
+    qm = q + 0.5 * k2 * (fb + fres)
+    if qm < Q_FLOOR:
+        qm = Q_FLOOR
+    for _ in range(MIDPOINT_PASSES - 1):
+        fy = MKh[i] * qm
+        fz, fres = _resistance(p, flags, i, qm, fy, Z0h, FGh, CHh, SHh)
+        fb = _grip_capped(p, flags, fz, fy, True, fbmax)
+        qm = q + 0.5 * k2 * (fb + fres)
+    fy = MKh[i] * qm
+    fz, fres = _resistance(p, flags, i, qm, fy, Z0h, FGh, CHh, SHh)
+    fb = _grip_capped(p, flags, fz, fy, True, fbmax)
+    qn = q + k2 * (fb + fres)
+    return qn if qn > Q_FLOOR else Q_FLOOR
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _backward(p, flags, V, CL, ZN, CEIL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, n, ds, i_start, closed):
+    """Braking pass over the forward pass's lap in V, backwards from point i_start (whose
+    value is final); True if it lowered any point.
+
+    The pass brakes only where it can matter.  A braking curve starts at a point where the
+    forward pass was stopped (CL: a corner limit, or a boundary speed) and ends where it
+    meets the forward pass (it arrives above it).  At a point the forward pass reached by
+    accelerating from the point before it, braking back from it lands above that point
+    (the braking force and the engine force are both >= 0, so braking loses speed at least
+    as fast backwards as accelerating gains it forwards) and is not computed: on most of a
+    lap the car accelerates, and this pass does not integrate over the straights.
+    Where the curve lowers a point it marks it (ZN) and sets CEIL there (the ceiling of
+    shift_time's second forward pass).
     """
     k2 = 2.0 * ds / p[M]
     fbmax = p[FBMAX]
     monotone = not (flags[F_GRADE] or flags[F_WIND])   # then braking only adds speed backwards
-    for i in range(i_from, -1, -1):
-        j = i + 1
-        if j == n:
-            j = 0
+    q = V[i_start]
+    active = True          # q is a braking value (or the start): the step from it is needed
+    lowered = False
+    i = i_start
+    for k in range(MAX_LAPS * n):
+        j = i
+        if closed:
+            if k >= n - 1 and not active:
+                break      # around the lap and the curve has met the stored lap
+            i = j - 1 if j > 0 else n - 1
+        else:
+            if j == 0:
+                break
+            i = j - 1
         lim = V[i]
-        if monotone and q >= lim:
-            if check:
-                return True
+        if not (active or CL[j]) or (monotone and q >= lim):
             q = lim
+            active = False
             continue
-        # stage 1 at point j, stage 2 at the middle of the step (track terms there: Xh[i])
-        fy = MK[j] * q
-        fz, fres = _resistance(p, flags, j, q, fy, Z0, FG, CH, SH)
-        fb = _grip_capped(p, flags, fz, fy, True, fbmax)
-        qm = q + 0.5 * k2 * (fb + fres)
-        if qm < Q_FLOOR:
-            qm = Q_FLOOR
-        for _ in range(MIDPOINT_PASSES - 1):
-            fy = MKh[i] * qm
-            fz, fres = _resistance(p, flags, i, qm, fy, Z0h, FGh, CHh, SHh)
-            fb = _grip_capped(p, flags, fz, fy, True, fbmax)
-            qm = q + 0.5 * k2 * (fb + fres)
-        fy = MKh[i] * qm
-        fz, fres = _resistance(p, flags, i, qm, fy, Z0h, FGh, CHh, SHh)
-        fb = _grip_capped(p, flags, fz, fy, True, fbmax)
-        qn = q + k2 * (fb + fres)
-        if qn < Q_FLOOR:
-            qn = Q_FLOOR
+        qn = _braking_step(p, flags, i, j, q, k2, fbmax, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh)
         if qn < lim:
             V[i] = qn
+            CEIL[i] = qn
+            ZN[i] = True
             q = qn
+            active = lowered = True
         else:
-            if check:
-                return True
             q = lim
-    return False
+            active = False
+    return lowered
 
 
 @njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
@@ -363,82 +397,181 @@ def _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2,
     return fx - fres, 2.0 * ds / meff, gi
 
 
+@njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
+def _accel_step(p, flags, i, q, cf, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds):
+    """q at point i + 1 at full throttle from q at point i (explicit midpoint rule), before
+    any ceiling."""
+    f1, kk, _ = _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2, ds)
+    qm = q + 0.5 * kk * f1
+    if qm < Q_FLOOR:
+        qm = Q_FLOOR
+    elif qm > p[QCAP]:
+        qm = p[QCAP]
+    f2, kk, _ = _drive(p, flags, i, qm, cf, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
+    qn = q + kk * f2
+    return qn if qn > Q_FLOOR else Q_FLOOR
+
+
+@njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
+def _shift_state(p, flags, q, gprev, rem, clipped, G, S, GEAR, H, HS, band, gr2, ds):
+    """shift_time's state over one step from q: (engaged gear, coast distance left after the
+    step, fraction of the step coasting).  At an upshift the engine force is off over the next
+    ``v t_s`` metres; the engaged gear only goes down where the ceiling held the car on the
+    step before (a coast through a shift does not hunt), and with the powertrain rule's
+    downshift margin (a corner held just under an upshift speed does not hunt either)."""
+    gi = _engine(p, flags, q, G, S, GEAR, H, HS, band, gr2)[1]
+    if gi > gprev:
+        rem = math.sqrt(q) * p[SHIFT_T]
+        gprev = gi
+    elif clipped and gi < gprev and q * p[IFR2] * gr2[gi] < p[DOWN2]:
+        # DOWN2: the lower gear's upshift engine speed less DOWNSHIFT_MARGIN, squared
+        gprev = gi
+    cf = min(rem * (1.0 / ds), 1.0)
+    return gprev, max(rem - ds, 0.0), cf
+
+
+@njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
+def _drop_bound(p, flags, ds):
+    """The most q one full-throttle step can lose, when a bound is known (no grade, wind,
+    downforce or cornering drag: the resistances at q_cap with no engine force), else inf.
+    A step from q - drop >= its ceiling is clipped, and is not computed."""
+    if flags[F_GRADE] or flags[F_WIND] or flags[F_DOWN] or flags[F_CDRAG]:
+        return math.inf
+    qcap = p[QCAP]
+    return 2.0 * ds / p[M] * (p[CD] * qcap + (p[U0] + p[U1] * qcap) * p[MG])
+
+
+@njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
+def _step(p, flags, i, q, gprev, rem, clipped, lim, drop, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR,
+          H, HS, band, gr2, ds):
+    """One full-throttle step from q at point i, clipped at the ceiling ``lim`` of the next
+    point: (q there, engaged gear, coast left, clipped) (the shift state only with
+    shift_time)."""
+    cf = 0.0
+    if flags[F_SHIFT]:
+        gprev, rem, cf = _shift_state(p, flags, q, gprev, rem, clipped, G, S, GEAR, H, HS, band, gr2, ds)
+    if q - drop >= lim:
+        return lim, gprev, rem, True
+    qn = _accel_step(p, flags, i, q, cf, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band,
+                     gr2, ds)
+    if qn >= lim:
+        return lim, gprev, rem, True
+    return qn, gprev, rem, False
+
+
 @njit(cache=True, error_model="numpy", _nrt=False)
 def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS,
              band, gr2, n, ds, i_from, i_to, q, check, state):
-    """Acceleration pass, midpoint steps i -> i + 1 (mod n), clipped at the braking envelope.
+    """Acceleration pass, midpoint steps i -> i + 1 (mod n), clipped at the ceiling in V (the
+    corner limits; with shift_time in CEIL), marking in CL the points where it was clipped.
 
-    ``state`` = (engaged gear, coast distance left, last step clipped) for shift_time: at an
-    upshift the engine force is off over the next ``v t_s`` metres, and the engaged gear only
-    goes down where the envelope holds the car (a coast through a shift does not hunt) and
-    with the powertrain rule's downshift margin (a corner held just under an upshift speed
-    does not hunt either).
-    Returns (met the stored lap, state).
+    ``state`` = (engaged gear, coast distance left, last step clipped) for shift_time (see
+    :func:`_shift_state`).  ``check``: stop where the pass meets the stored lap (a closed
+    lap's later laps).  Returns (met the stored lap, state).
     """
     gprev, rem, clipped = state
     shift = flags[F_SHIFT]
-    st = p[SHIFT_T]
-    inv_ds = 1.0 / ds
-    qcap = p[QCAP]
-    cf = 0.0
-    # the largest loss of q over one step at full throttle with no resistance help: a step
-    # from q - drop >= ceiling ends above it whatever the engine does (braking zone)
-    plain = not (shift or flags[F_GRADE] or flags[F_WIND] or flags[F_DOWN] or flags[F_CDRAG])
-    drop = 2.0 * ds / p[M] * (p[CD] * qcap + (p[U0] + p[U1] * qcap) * p[MG]) if plain else 0.0
+    drop = _drop_bound(p, flags, ds)
     for i in range(i_from, i_to):
         j = i + 1
         if j == n:
             j = 0
-        if plain and q - drop >= V[j]:
-            if check:
-                return True, (gprev, rem, clipped)
-            q = V[j]
-            continue
         if shift:
-            gi = _engine(p, flags, q, G, S, GEAR, H, HS, band, gr2)[1]
-            if gi > gprev:
-                rem = math.sqrt(q) * st
-                gprev = gi
-            elif clipped and gi < gprev and q * p[IFR2] * gr2[gi] < p[DOWN2]:
-                # down only with the powertrain rule's hysteresis: the engine in the lower gear
-                # DOWNSHIFT_MARGIN under its upshift speed (DOWN2 is that engine speed squared)
-                gprev = gi
-            cf = min(rem * inv_ds, 1.0)
-            rem = max(rem - ds, 0.0)
-        f1, kk, _ = _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2, ds)
-        qm = q + 0.5 * kk * f1
-        if qm < Q_FLOOR:
-            qm = Q_FLOOR
-        elif qm > qcap:
-            qm = qcap
-        f2, kk, _ = _drive(p, flags, i, qm, cf, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
-        qn = q + kk * f2
-        if qn < Q_FLOOR:
-            qn = Q_FLOOR
-        if shift:
-            # the engaged gear depends on whether the braking envelope stopped the step, so
-            # compare with the envelope itself (CEIL), not with the previous lap's values
-            lim = CEIL[j]
-            clipped = qn >= lim
-            if clipped:
-                qn = lim
-            if check and qn == V[j] and REM[j] == rem and GP[j] == gprev and CL[j] == clipped:
+            # the engaged gear depends on whether the ceiling stopped the step, so compare
+            # with the ceiling itself (CEIL), not with the previous lap's values
+            q, gprev, rem, clipped = _step(p, flags, i, q, gprev, rem, clipped, CEIL[j], drop, MK, Z0, FG, CH, SH,
+                                           MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
+            if check and q == V[j] and REM[j] == rem and GP[j] == gprev and CL[j] == clipped:
                 return True, (gprev, rem, clipped)
-            V[j] = qn
+            V[j] = q
             REM[j] = rem
             GP[j] = gprev
             CL[j] = clipped
-            q = qn
             continue
+        # (the loop of the car without shift_time is written out: it is most laps' hot loop)
         lim = V[j]
-        if qn < lim:
-            V[j] = qn
-            q = qn
-        else:
-            if check:
-                return True, (gprev, rem, clipped)
-            q = lim
+        if q - drop < lim:
+            qn = _accel_step(p, flags, i, q, 0.0, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS,
+                             band, gr2, ds)
+            if qn < lim:
+                V[j] = qn
+                CL[j] = False
+                q = qn
+                continue
+        if check:
+            return True, (gprev, rem, clipped)
+        CL[j] = True
+        q = lim
     return False, (gprev, rem, clipped)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _forward_again(p, flags, V, CEIL, REM, GP, CL, ZN, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H,
+                   HS, band, gr2, n, ds, i0, closed):
+    """The forward pass once more where the braking pass lowered the lap (ZN), from the
+    stored speed (and shift state) before each such stretch; after a stretch the steps run on
+    until they meet the stored lap again, and the rest of the lap is not recomputed.
+
+    The first forward pass saw only the corner limits.  Where the braking pass then lowered
+    the lap, the forward steps from the braking curve are taken again, as they would have
+    been against the braking envelope: on a coarse grid the middle of a step can be tighter
+    than its ends, and a car on the braking curve need not reach the corner limit after it.
+    With shift_time the engaged gear also depends on where the car was held on the braking
+    curve.  Returns True if some point outside the braking stretches came out faster than
+    stored (with shift_time: then the braking pass must look at the lap again).
+    """
+    shift = flags[F_SHIFT]
+    drop = _drop_bound(p, flags, ds)
+    rose = False
+    synced = True
+    q, gprev, rem, clipped = 0.0, 0, 0.0, True
+    i = i0
+    for k in range(MAX_LAPS * n):
+        if closed:
+            if k >= n and synced:
+                break
+        elif k >= n - 1:
+            break
+        j = i + 1
+        if j == n:
+            j = 0
+        if synced:
+            if not ZN[j]:
+                i = j
+                continue
+            q = V[i]
+            if shift:
+                gprev, rem, clipped = GP[i], REM[i], CL[i]
+            synced = False
+        if shift:
+            q, gprev, rem, clipped = _step(p, flags, i, q, gprev, rem, clipped, CEIL[j], drop, MK, Z0, FG, CH, SH,
+                                           MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
+            if not ZN[j]:
+                if q == V[j] and REM[j] == rem and GP[j] == gprev and CL[j] == clipped:
+                    synced = True
+                elif q > V[j]:
+                    rose = True
+            V[j] = q
+            REM[j] = rem
+            GP[j] = gprev
+            CL[j] = clipped
+        else:
+            lim = V[j]
+            qn = lim
+            if q - drop < lim:
+                qn = _accel_step(p, flags, i, q, 0.0, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H,
+                                 HS, band, gr2, ds)
+            if qn < lim:
+                V[j] = qn
+                CL[j] = False
+                q = qn
+            else:
+                # met the braking curve, or the stored lap (from there on in step with it)
+                CL[j] = True
+                q = lim
+                synced = not ZN[j]
+        i = j
+    return rose
 
 
 #: rows of a lap's work array (see :func:`workspace`)
@@ -448,11 +581,12 @@ N_WORK = 8
 
 @njit(cache=True, error_model="numpy")
 def workspace(n):
-    """The work arrays of a lap on n points: (W, CL), W (N_WORK, n) floats, CL n booleans.
+    """The work arrays of a lap on n points: (W, CL), W (N_WORK, n) floats, CL (2, n) booleans
+    (where the forward pass was clipped; where the braking pass lowered the lap).
 
     One per thread in a batch, reused from sample to sample: a lap allocates nothing (an
     allocation per sample in every thread was the batch's contention)."""
-    return np.empty((N_WORK, n)), np.empty(n, dtype=np.bool_)
+    return np.empty((N_WORK, n)), np.empty((2, n), dtype=np.bool_)
 
 
 @njit(cache=True, error_model="numpy")
@@ -502,50 +636,57 @@ def lap(p, flags, absk, absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band
         fg = FG[i] if flags[F_GRADE] else 0.0
         wind = p[WC] * CH[i] + p[WS] * SH[i] if flags[F_WIND] else 0.0
         V[i] = _corner_limit(p, flags, MK[i], z0, fg, wind)
-    # 2. braking pass
-    if closed:
-        _backward(p, flags, V, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, n, ds, n - 1, V[0], False)
-        for _ in range(MAX_LAPS - 1):
-            start = V[0]
-            if _backward(p, flags, V, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, n, ds, n - 1, V[0], True) \
-                    or abs(V[0] - start) <= 1e-12 * start:
-                break
-    else:
-        if v_end2 >= 0.0:
-            V[n - 1] = min(V[n - 1], v_end2)
-        _backward(p, flags, V, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, n, ds, n - 2, V[n - 1], False)
-    # 3. acceleration pass
+    # 2. acceleration pass against the corner limits (and the boundary speeds)
     shift = flags[F_SHIFT]
     CEIL, REM = W[W_CEIL], W[W_REM]
+    CLIP, ZN = CL[0], CL[1]
+    for i in range(n):
+        ZN[i] = False
     if shift:
         for i in range(n):
             CEIL[i] = V[i]
             REM[i] = 0.0
-            CL[i] = True
+            CLIP[i] = True
     if closed:
-        # start at the slowest point: the car is on its limit there, so the second lap that
-        # makes the start speed consistent usually stops after a step or two
+        # start at the slowest corner limit: the car is on its limit there, so the second
+        # lap that makes the start speed consistent usually stops after a step or two
         i0 = int(np.argmin(V))
         q_s = V[i0]
         st_s = (_engine(p, flags, q_s, G, S, GEAR, H, HS, band, gr2)[1], 0.0, True)
         for lap_no in range(MAX_LAPS):
-            done, st_e = _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS,
-                                  band,
-                                  gr2, n, ds, i0, n, q_s, lap_no > 0, st_s)
+            done, st_e = _forward(p, flags, V, CEIL, REM, GP, CLIP, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S,
+                                  GEAR, H, HS, band, gr2, n, ds, i0, n, q_s, lap_no > 0, st_s)
             if not done:
-                done, st_e = _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR,
-                                      H, HS, band, gr2, n, ds, 0, i0, V[0], lap_no > 0, st_e)
+                done, st_e = _forward(p, flags, V, CEIL, REM, GP, CLIP, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G,
+                                      S, GEAR, H, HS, band, gr2, n, ds, 0, i0, V[0], lap_no > 0, st_e)
             same = (not shift) or (st_e[0] == st_s[0] and st_e[1] == st_s[1] and st_e[2] == st_s[2])
             if done or (abs(V[i0] - q_s) <= 1e-12 * q_s and same):
                 break
             q_s, st_s = V[i0], st_e
     else:
+        i0 = n - 1
         q0 = min(V[0], v_start2)
         V[0] = q0
+        CLIP[0] = True
         st0 = (_engine(p, flags, q0, G, S, GEAR, H, HS, band, gr2)[1], 0.0, True)
-        _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS,
-                                  band, gr2, n, ds,
-                 0, n - 1, q0, False, st0)
+        _forward(p, flags, V, CEIL, REM, GP, CLIP, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS,
+                 band, gr2, n, ds, 0, n - 1, q0, False, st0)
+        if v_end2 >= 0.0 and v_end2 < V[n - 1]:
+            V[n - 1] = CEIL[n - 1] = v_end2
+            ZN[n - 1] = True
+    # 3. braking pass, from the slowest point (closed) or the end, where the forward pass
+    # was stopped; with shift_time the forward pass again where it lowered the lap
+    end_lowered = not closed and ZN[n - 1]
+    for _ in range(MAX_LAPS):
+        lowered = _backward(p, flags, V, CLIP, ZN, CEIL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, n, ds, i0,
+                            closed)
+        if not (lowered or end_lowered):
+            break
+        end_lowered = False
+        rose = _forward_again(p, flags, V, CEIL, REM, GP, CLIP, ZN, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S,
+                              GEAR, H, HS, band, gr2, n, ds, i0 if closed else 0, closed)
+        if not (shift and rose):
+            break
     # 4. lap time: sum of ds / v_mid
     total = 0.0
     v_prev = math.sqrt(V[0])
