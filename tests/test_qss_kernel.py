@@ -120,3 +120,36 @@ def test_corner_limit_is_the_root_of_the_grip_condition(on):
                 continue
             root = brentq(f, 1e-8, p[K.QCAP], xtol=1e-14, rtol=1e-15)
             assert got == pytest.approx(root, rel=1e-10)
+
+
+# seeds of tests/random_cars.py whose laps moved by 1e-4 to 1.7e-3 for a change of mu in its
+# twelfth digit, before the acceleration step knew the middle of a step could be over the
+# tyres' limit (a car held at its limit then chattered below it once rounding put it under);
+# of 60 seeds, 8 did so then and none does now (seed 56 moves by 3e-5, then as now: a
+# shift_time coast at the car's top speed, where one step more or less in a gear is an event)
+ROUNDOFF_SEEDS = (14, 17, 22, 33, 35, 39, 40, 42)
+
+
+@pytest.mark.parametrize("seed", ROUNDOFF_SEEDS)
+def test_lap_time_does_not_amplify_rounding(seed):
+    """A relative change of 1e-12 in mu moves the lap time by less than 1e-9 (random cars,
+    circuits with 12-20 m hairpins, random effects, 1-5 m grids): what least squares on these
+    laps needs, and what a chatter at the corner limit breaks."""
+    from random_cars import random_car, random_circuit
+    from qss_cases import ALL_EFFECTS
+    from lapsim.model import Track
+    from lapsim.solvers.qss import qss_batch
+
+    rng = np.random.default_rng(1000 + seed)
+    ds = [1.0, 5.0, 2.0][seed % 3]
+    base = random_circuit(seed, ds)
+    track = Track(base.name, base.s, base.curvature, x=base.x, y=base.y, closed=True,
+                  elevation=rng.uniform(0, 6) * np.sin(2 * np.pi * base.s / base.length))
+    effects = {k: v for k, v in ALL_EFFECTS.items() if rng.uniform() < 0.5}
+    car = random_car(seed).with_params(effects=effects)
+    n = 20
+    mu = rng.uniform(0.8, 1.7, n)
+    params = {"drag_coefficient": np.tile(rng.uniform(0.25, 0.5, n), 2),
+              "friction_coefficient": np.concatenate([mu, mu * (1 + 1e-12)])}
+    t = qss_batch(track, car, params).lap_time
+    assert np.max(np.abs(t[n:] / t[:n] - 1)) < 1e-9

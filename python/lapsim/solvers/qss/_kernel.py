@@ -374,7 +374,8 @@ def _backward(p, flags, V, CL, ZN, CEIL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh,
 
 @njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
 def _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2, ds):
-    """(F_x - F_res, 2 ds / m_eff, gear index) at point i and speed q at full throttle."""
+    """(F_x - F_res, 2 ds / m_eff, gear index, over the tyres' limit) at point i and speed q at
+    full throttle."""
     m = p[M]
     fy = MK[i] * q
     fz, fres = _resistance(p, flags, i, q, fy, Z0, FG, CH, SH)
@@ -383,6 +384,13 @@ def _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2,
     if flags[F_SHIFT]:
         ft = ft * (1.0 - cf)
     fx = _grip_capped(p, flags, fz, fy, False, ft)
+    # over the tyres' limit: the grip left under the lateral force does not cover the
+    # resistances (q above the drag-compensated corner limit), whatever the engine gives
+    if flags[F_ELLIPSE]:
+        over = _grip(p, flags, fz, fy, False) < fres
+    else:
+        fmax = p[MU] * fz
+        over = fres > 0.0 and fmax * fmax - fy * fy < fres * fres
     if flags[F_ROT]:
         meff = p[MA] + p[MB] * gr2[gi]
     else:
@@ -394,21 +402,46 @@ def _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2,
             ftl = p[MU_T] * (p[TL_FRAC] * fz + p[TL_SIGN] * p[TL_HL] * (fres / meff - gsin)) / den
             if ftl < fx:
                 fx = ftl
-    return fx - fres, 2.0 * ds / meff, gi
+    return fx - fres, 2.0 * ds / meff, gi, over
 
 
 @njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
 def _accel_step(p, flags, i, q, cf, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds):
     """q at point i + 1 at full throttle from q at point i (explicit midpoint rule), before
-    any ceiling."""
-    f1, kk, _ = _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2, ds)
+    any ceiling.
+
+    Near the corner limit the force left, sqrt(F_max^2 - F_y^2) - F_res, falls to zero like a
+    square root, and the first stage can put the middle of the step over the limit, where
+    the grip left does not cover the resistances.  The plain rule then decelerates the car,
+    further below the limit, from where the next first stage overshoots by more: a car held
+    at its corner limit chattered below it (by up to 0.05 m/s in a hairpin) as soon as
+    rounding put it a little under, and its lap time moved by up to 2e-3 for a change of mu
+    in the twelfth digit.  So the second stage is evaluated at most at the middle's corner
+    limit, and the overshoot beyond it is added back twice (the step it stands for).  A car
+    that starts the step above the middle's limit (a middle tighter than its ends, on a
+    coarse grid) starts it from that limit instead.  The step is continuous in q (the forms
+    agree where they meet), is the midpoint rule wherever the middle is within the grip, and
+    reaches the limit from any point of the overshoot.
+    """
+    f1, kk, _, _ = _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2, ds)
     qm = q + 0.5 * kk * f1
     if qm < Q_FLOOR:
         qm = Q_FLOOR
     elif qm > p[QCAP]:
         qm = p[QCAP]
-    f2, kk, _ = _drive(p, flags, i, qm, cf, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
+    f2, kk, _, over = _drive(p, flags, i, qm, cf, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
     qn = q + kk * f2
+    if over:
+        z0 = Z0h[i] if flags[F_GRADE] else p[MG]
+        fg = FGh[i] if flags[F_GRADE] else 0.0
+        wind = p[WC] * CHh[i] + p[WS] * SHh[i] if flags[F_WIND] else 0.0
+        q_lim = _corner_limit(p, flags, MKh[i], z0, fg, wind)
+        if q_lim < qm:
+            f2, kk, _, _ = _drive(p, flags, i, q_lim, cf, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
+            if q < q_lim:       # from under the middle's limit: the overshoot beyond it
+                qn = q + kk * f2 + 2.0 * (qm - q_lim)
+            else:               # from over it (a middle tighter than the step's start)
+                qn = q_lim + kk * f2 + 2.0 * (qm - q)
     return qn if qn > Q_FLOOR else Q_FLOOR
 
 
