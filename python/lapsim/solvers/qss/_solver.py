@@ -21,18 +21,25 @@ Per point ``s_i`` of the track's uniform grid (step ``ds``), everything in ``q =
    cornering drag and wind ``f(q)`` is a quadratic (closed form), otherwise a safeguarded Newton.
    (On a long constant corner the forward pass would settle on this speed by itself; the limit
    matters for where braking ends, i.e. the corner entry speed.)
-2. Backward (braking) pass: ``q_i = min(q_lim,i, q_{i+1} + 2 ds d)`` with
-   ``m d = min(sqrt(F_max^2 - F_y^2), max_brake_force) + F_res`` evaluated at the middle of
-   the step (explicit midpoint rule, its stage iterated once more: second order in ``ds``).
-3. Forward (acceleration) pass under that envelope: ``dq/ds = 2 (F_x - F_res) / m_eff`` with
-   ``F_x = min(F_e, sqrt(F_max^2 - F_y^2)[, driven-axle limit])``, integrated with the midpoint
-   rule (RK2: ``q_m = q_i + ds a(s_i, q_i)``, ``q_{i+1} = q_i + 2 ds a(s_i + ds/2, q_m)``, the
-   track terms of the half step the mean of its two points) and clipped at the envelope.
-   Clipping the forward pass at the backward envelope gives exactly ``min(forward, backward)``
-   (the step is monotone) without storing both.
-4. Closed laps start the forward pass at the slowest point and repeat the lap until the state at
-   the start equals the state at the end (the repeat stops where it meets the first lap, usually
-   at once), so the speed at ``s = 0`` equals the speed at ``s = L``; the braking pass likewise.
+2. Forward (acceleration) pass under the corner limits: ``dq/ds = 2 (F_x - F_res) / m_eff``
+   with ``F_x = min(F_e, sqrt(F_max^2 - F_y^2)[, driven-axle limit])``, integrated with the
+   midpoint rule (RK2: ``q_m = q_i + ds a(s_i, q_i)``, ``q_{i+1} = q_i + 2 ds a(s_i + ds/2,
+   q_m)``, the track terms of the half step the mean of its two points) and clipped at the
+   limits.  Where ``q_m`` lies over the middle's corner limit the second stage is taken at that
+   limit and the overshoot added back (the car reached its limit within the step; see
+   ``_kernel._accel_step``).
+3. Backward (braking) pass: ``q_i = min(q_i, q_{i+1} + 2 ds d)`` with ``m d = min(sqrt(F_max^2 -
+   F_y^2), max_brake_force) + F_res`` evaluated at the middle of the step (explicit midpoint
+   rule, its stage iterated once more: second order in ``ds``).  It starts where the forward
+   pass was clipped and ends where it meets the forward pass; the forward pass then runs again
+   over the stretches it lowered until it meets the stored lap (with shift_time, whose engaged
+   gear depends on where the car is held, until the shift state is the stored one too).  This
+   is ``min(forward, backward)``, the lap of the older order (braking envelope first, then the
+   forward pass clipped at it), without integrating the braking curve over every straight.
+4. Closed laps start the forward pass at the slowest corner limit and repeat the lap until the
+   state at the start equals the state at the end (the repeat stops where it meets the first
+   lap, usually at once), so the speed at ``s = 0`` equals the speed at ``s = L``; the braking
+   pass starts there too and goes round until it meets the lap.
    Open tracks start from ``v_start`` (default: standing start) and end free (or at ``v_end``).
 5. Lap time ``sum(ds / v_mid)``, ``v_mid`` the mean of consecutive speeds; ``t`` is cumulative.
 
