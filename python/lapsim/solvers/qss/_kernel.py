@@ -383,12 +383,14 @@ def _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2,
     ft = p[FSCALE] * table
     if flags[F_SHIFT]:
         ft = ft * (1.0 - cf)
-    fx = _grip_capped(p, flags, fz, fy, False, ft)
     # over the tyres' limit: the grip left under the lateral force does not cover the
     # resistances (q above the drag-compensated corner limit), whatever the engine gives
     if flags[F_ELLIPSE]:
-        over = _grip(p, flags, fz, fy, False) < fres
+        g = _grip(p, flags, fz, fy, False)
+        fx = g if g < ft else ft
+        over = g < fres
     else:
+        fx = _grip_capped(p, flags, fz, fy, False, ft)
         fmax = p[MU] * fz
         over = fres > 0.0 and fmax * fmax - fy * fy < fres * fres
     if flags[F_ROT]:
@@ -403,6 +405,25 @@ def _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2,
             if ftl < fx:
                 fx = ftl
     return fx - fres, 2.0 * ds / meff, gi, over
+
+
+# not inlined: it is the rare path, and a copy of it in every caller made the kernel's first
+# compile take minutes
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _step_at_the_limit(p, flags, i, q, qm, qn, cf, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds):
+    """:func:`_accel_step` where its middle ``qm`` lies over the tyres' limit: the second
+    stage at the middle's corner limit, and the overshoot beyond it added back twice (``qn``,
+    the plain midpoint result, if the middle is within its limit after all)."""
+    z0 = Z0h[i] if flags[F_GRADE] else p[MG]
+    fg = FGh[i] if flags[F_GRADE] else 0.0
+    wind = p[WC] * CHh[i] + p[WS] * SHh[i] if flags[F_WIND] else 0.0
+    q_lim = _corner_limit(p, flags, MKh[i], z0, fg, wind)
+    if not q_lim < qm:
+        return qn
+    f2, kk, _, _ = _drive(p, flags, i, q_lim, cf, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
+    if q < q_lim:       # from under the middle's limit: the overshoot beyond it
+        return q + kk * f2 + 2.0 * (qm - q_lim)
+    return q_lim + kk * f2 + 2.0 * (qm - q)      # from over it (a middle tighter than the step's start)
 
 
 @njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
@@ -432,16 +453,7 @@ def _accel_step(p, flags, i, q, cf, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh,
     f2, kk, _, over = _drive(p, flags, i, qm, cf, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
     qn = q + kk * f2
     if over:
-        z0 = Z0h[i] if flags[F_GRADE] else p[MG]
-        fg = FGh[i] if flags[F_GRADE] else 0.0
-        wind = p[WC] * CHh[i] + p[WS] * SHh[i] if flags[F_WIND] else 0.0
-        q_lim = _corner_limit(p, flags, MKh[i], z0, fg, wind)
-        if q_lim < qm:
-            f2, kk, _, _ = _drive(p, flags, i, q_lim, cf, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
-            if q < q_lim:       # from under the middle's limit: the overshoot beyond it
-                qn = q + kk * f2 + 2.0 * (qm - q_lim)
-            else:               # from over it (a middle tighter than the step's start)
-                qn = q_lim + kk * f2 + 2.0 * (qm - q)
+        qn = _step_at_the_limit(p, flags, i, q, qm, qn, cf, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
     return qn if qn > Q_FLOOR else Q_FLOOR
 
 
@@ -474,24 +486,6 @@ def _drop_bound(p, flags, ds):
     return 2.0 * ds / p[M] * (p[CD] * qcap + (p[U0] + p[U1] * qcap) * p[MG])
 
 
-@njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
-def _step(p, flags, i, q, gprev, rem, clipped, lim, drop, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR,
-          H, HS, band, gr2, ds):
-    """One full-throttle step from q at point i, clipped at the ceiling ``lim`` of the next
-    point: (q there, engaged gear, coast left, clipped) (the shift state only with
-    shift_time)."""
-    cf = 0.0
-    if flags[F_SHIFT]:
-        gprev, rem, cf = _shift_state(p, flags, q, gprev, rem, clipped, G, S, GEAR, H, HS, band, gr2, ds)
-    if q - drop >= lim:
-        return lim, gprev, rem, True
-    qn = _accel_step(p, flags, i, q, cf, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band,
-                     gr2, ds)
-    if qn >= lim:
-        return lim, gprev, rem, True
-    return qn, gprev, rem, False
-
-
 @njit(cache=True, error_model="numpy", _nrt=False)
 def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS,
              band, gr2, n, ds, i_from, i_to, q, check, state):
@@ -509,32 +503,32 @@ def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, 
         j = i + 1
         if j == n:
             j = 0
+        cf = 0.0
         if shift:
+            gprev, rem, cf = _shift_state(p, flags, q, gprev, rem, clipped, G, S, GEAR, H, HS, band, gr2, ds)
             # the engaged gear depends on whether the ceiling stopped the step, so compare
             # with the ceiling itself (CEIL), not with the previous lap's values
-            q, gprev, rem, clipped = _step(p, flags, i, q, gprev, rem, clipped, CEIL[j], drop, MK, Z0, FG, CH, SH,
-                                           MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
-            if check and q == V[j] and REM[j] == rem and GP[j] == gprev and CL[j] == clipped:
+            lim = CEIL[j]
+        else:
+            lim = V[j]
+        qn = lim
+        if q - drop < lim:
+            # one call site per pass: every copy of the inlined step lengthens the first compile
+            qn = _accel_step(p, flags, i, q, cf, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS,
+                             band, gr2, ds)
+        clipped = not qn < lim
+        if clipped:
+            qn = lim
+        if shift:
+            if check and qn == V[j] and REM[j] == rem and GP[j] == gprev and CL[j] == clipped:
                 return True, (gprev, rem, clipped)
-            V[j] = q
             REM[j] = rem
             GP[j] = gprev
-            CL[j] = clipped
-            continue
-        # (the loop of the car without shift_time is written out: it is most laps' hot loop)
-        lim = V[j]
-        if q - drop < lim:
-            qn = _accel_step(p, flags, i, q, 0.0, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS,
-                             band, gr2, ds)
-            if qn < lim:
-                V[j] = qn
-                CL[j] = False
-                q = qn
-                continue
-        if check:
+        elif check and clipped:
             return True, (gprev, rem, clipped)
-        CL[j] = True
-        q = lim
+        V[j] = qn
+        CL[j] = clipped
+        q = qn
     return False, (gprev, rem, clipped)
 
 
@@ -576,33 +570,33 @@ def _forward_again(p, flags, V, CEIL, REM, GP, CL, ZN, MK, Z0, FG, CH, SH, MKh, 
             if shift:
                 gprev, rem, clipped = GP[i], REM[i], CL[i]
             synced = False
+        cf = 0.0
         if shift:
-            q, gprev, rem, clipped = _step(p, flags, i, q, gprev, rem, clipped, CEIL[j], drop, MK, Z0, FG, CH, SH,
-                                           MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
-            if not ZN[j]:
-                if q == V[j] and REM[j] == rem and GP[j] == gprev and CL[j] == clipped:
-                    synced = True
-                elif q > V[j]:
-                    rose = True
-            V[j] = q
-            REM[j] = rem
-            GP[j] = gprev
-            CL[j] = clipped
+            gprev, rem, cf = _shift_state(p, flags, q, gprev, rem, clipped, G, S, GEAR, H, HS, band, gr2, ds)
+            lim = CEIL[j]
         else:
             lim = V[j]
+        qn = lim
+        if q - drop < lim:
+            qn = _accel_step(p, flags, i, q, cf, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS,
+                             band, gr2, ds)
+        clipped = not qn < lim
+        if clipped:
             qn = lim
-            if q - drop < lim:
-                qn = _accel_step(p, flags, i, q, 0.0, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H,
-                                 HS, band, gr2, ds)
-            if qn < lim:
-                V[j] = qn
-                CL[j] = False
-                q = qn
-            else:
-                # met the braking curve, or the stored lap (from there on in step with it)
-                CL[j] = True
-                q = lim
-                synced = not ZN[j]
+        if shift:
+            if not ZN[j]:
+                if qn == V[j] and REM[j] == rem and GP[j] == gprev and CL[j] == clipped:
+                    synced = True
+                elif qn > V[j]:
+                    rose = True
+            REM[j] = rem
+            GP[j] = gprev
+        elif clipped:
+            # met the braking curve, or the stored lap (from there on in step with it)
+            synced = not ZN[j]
+        V[j] = qn
+        CL[j] = clipped
+        q = qn
         i = j
     return rose
 
