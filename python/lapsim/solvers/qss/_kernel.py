@@ -246,8 +246,8 @@ def _corner_limit(p, flags, mk, z0, fg, wind):
         else:
             lo = q
         qn = q - fa / dfa
-        # Newton converges quadratically here: after a step of 1e-6 q the error left is of
-        # the order of 1e-12 q, so that step is the last and f is not evaluated again there.
+        # Newton converges quadratically here: after a step of 1e-7 q the error left is of
+        # the order of 1e-14 q, so that step is the last and f is not evaluated again there.
         # Tested before the bracket, because a last step that lands on lo would otherwise
         # fall back to bisection (30 more evaluations)
         if abs(qn - q) <= NEWTON_LAST_STEP * q or fa == 0.0:
