@@ -14,7 +14,11 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
+from lapsim.model import Track
 from lapsim.solvers.qss import _kernel as K
+from lapsim.solvers.qss import qss_batch
+from qss_cases import ALL_EFFECTS
+from random_cars import random_car, random_circuit
 
 
 def random_rows(rng, size):
@@ -135,11 +139,6 @@ def test_lap_time_does_not_amplify_rounding(seed):
     """A relative change of 1e-12 in mu moves the lap time by less than 1e-9 (random cars,
     circuits with 12-20 m hairpins, random effects, 1-5 m grids): what least squares on these
     laps needs, and what a chatter at the corner limit breaks."""
-    from random_cars import random_car, random_circuit
-    from qss_cases import ALL_EFFECTS
-    from lapsim.model import Track
-    from lapsim.solvers.qss import qss_batch
-
     rng = np.random.default_rng(1000 + seed)
     ds = [1.0, 5.0, 2.0][seed % 3]
     base = random_circuit(seed, ds)

@@ -411,7 +411,7 @@ def _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2,
 # compile take minutes
 @njit(cache=True, error_model="numpy", _nrt=False)
 def _step_at_the_limit(p, flags, i, q, qm, qn, cf, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds):
-    """:func:`_accel_step` where its middle ``qm`` lies over the tyres' limit: the second
+    """:func:`_clipped_step` where its middle ``qm`` lies over the tyres' limit: the second
     stage at the middle's corner limit, and the overshoot beyond it added back twice (``qn``,
     the plain midpoint result, if the middle is within its limit after all)."""
     z0 = Z0h[i] if flags[F_GRADE] else p[MG]
@@ -424,37 +424,6 @@ def _step_at_the_limit(p, flags, i, q, qm, qn, cf, MKh, Z0h, FGh, CHh, SHh, G, S
     if q < q_lim:       # from under the middle's limit: the overshoot beyond it
         return q + kk * f2 + 2.0 * (qm - q_lim)
     return q_lim + kk * f2 + 2.0 * (qm - q)      # from over it (a middle tighter than the step's start)
-
-
-@njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
-def _accel_step(p, flags, i, q, cf, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds):
-    """q at point i + 1 at full throttle from q at point i (explicit midpoint rule), before
-    any ceiling.
-
-    Near the corner limit the force left, sqrt(F_max^2 - F_y^2) - F_res, falls to zero like a
-    square root, and the first stage can put the middle of the step over the limit, where
-    the grip left does not cover the resistances.  The plain rule then decelerates the car,
-    further below the limit, from where the next first stage overshoots by more: a car held
-    at its corner limit chattered below it (by up to 0.05 m/s in a hairpin) as soon as
-    rounding put it a little under, and its lap time moved by up to 2e-3 for a change of mu
-    in the twelfth digit.  So the second stage is evaluated at most at the middle's corner
-    limit, and the overshoot beyond it is added back twice (the step it stands for).  A car
-    that starts the step above the middle's limit (a middle tighter than its ends, on a
-    coarse grid) starts it from that limit instead.  The step is continuous in q (the forms
-    agree where they meet), is the midpoint rule wherever the middle is within the grip, and
-    reaches the limit from any point of the overshoot.
-    """
-    f1, kk, _, _ = _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2, ds)
-    qm = q + 0.5 * kk * f1
-    if qm < Q_FLOOR:
-        qm = Q_FLOOR
-    elif qm > p[QCAP]:
-        qm = p[QCAP]
-    f2, kk, _, over = _drive(p, flags, i, qm, cf, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
-    qn = q + kk * f2
-    if over:
-        qn = _step_at_the_limit(p, flags, i, q, qm, qn, cf, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
-    return qn if qn > Q_FLOOR else Q_FLOOR
 
 
 @njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
@@ -486,6 +455,60 @@ def _drop_bound(p, flags, ds):
     return 2.0 * ds / p[M] * (p[CD] * qcap + (p[U0] + p[U1] * qcap) * p[MG])
 
 
+@njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
+def _clipped_step(p, flags, i, j, q, gprev, rem, clipped, V, CEIL, drop, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh,
+                  SHh, G, S, GEAR, H, HS, band, gr2, ds):
+    """One full-throttle step from q at point i to point j (explicit midpoint rule), clipped
+    at j's ceiling: (q at j, engaged gear, coast left, clipped).  The ceiling is V (the corner
+    limits, the braking curve or the stored lap); with shift_time it is CEIL, because the
+    engaged gear depends on whether the ceiling itself stopped the step, not on the previous
+    lap's values.  The step is not computed where the drop bound already puts it over the
+    ceiling.
+
+    Near the corner limit the force left, sqrt(F_max^2 - F_y^2) - F_res, falls to zero like a
+    square root, and the first stage can put the middle of the step over the limit, where
+    the grip left does not cover the resistances.  The plain rule then decelerates the car,
+    further below the limit, from where the next first stage overshoots by more: a car held
+    at its corner limit chattered below it (by up to 0.05 m/s in a hairpin) as soon as
+    rounding put it a little under, and its lap time moved by up to 2e-3 for a change of mu
+    in the twelfth digit.  So the second stage is evaluated at most at the middle's corner
+    limit, and the overshoot beyond it is added back twice (the step it stands for).  A car
+    that starts the step above the middle's limit (a middle tighter than its ends, on a
+    coarse grid) starts it from that limit instead.  The step is continuous in q (the forms
+    agree where they meet), is the midpoint rule wherever the middle is within the grip, and
+    reaches the limit from any point of the overshoot.
+    """
+    cf = 0.0
+    if flags[F_SHIFT]:
+        gprev, rem, cf = _shift_state(p, flags, q, gprev, rem, clipped, G, S, GEAR, H, HS, band, gr2, ds)
+        lim = CEIL[j]
+    else:
+        lim = V[j]
+    if not q - drop < lim:
+        return lim, gprev, rem, True
+    f1, kk, _, _ = _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2, ds)
+    qm = q + 0.5 * kk * f1
+    if qm < Q_FLOOR:
+        qm = Q_FLOOR
+    elif qm > p[QCAP]:
+        qm = p[QCAP]
+    f2, kk, _, over = _drive(p, flags, i, qm, cf, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
+    qn = q + kk * f2
+    if over:
+        qn = _step_at_the_limit(p, flags, i, q, qm, qn, cf, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
+    if qn < Q_FLOOR:
+        qn = Q_FLOOR
+    clipped = not qn < lim
+    return (lim if clipped else qn), gprev, rem, clipped
+
+
+@njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
+def _as_stored(V, REM, GP, CL, j, q, gprev, rem, clipped):
+    """Speed and shift state at point j are those stored there (from there on a forward pass
+    repeats the stored lap)."""
+    return q == V[j] and REM[j] == rem and GP[j] == gprev and CL[j] == clipped
+
+
 @njit(cache=True, error_model="numpy", _nrt=False)
 def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS,
              band, gr2, n, ds, i_from, i_to, q, check, state):
@@ -503,24 +526,11 @@ def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, 
         j = i + 1
         if j == n:
             j = 0
-        cf = 0.0
+        # one step function for both passes: every copy of the inlined step lengthens the first compile
+        qn, gprev, rem, clipped = _clipped_step(p, flags, i, j, q, gprev, rem, clipped, V, CEIL, drop, MK, Z0, FG,
+                                                CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
         if shift:
-            gprev, rem, cf = _shift_state(p, flags, q, gprev, rem, clipped, G, S, GEAR, H, HS, band, gr2, ds)
-            # the engaged gear depends on whether the ceiling stopped the step, so compare
-            # with the ceiling itself (CEIL), not with the previous lap's values
-            lim = CEIL[j]
-        else:
-            lim = V[j]
-        qn = lim
-        if q - drop < lim:
-            # one call site per pass: every copy of the inlined step lengthens the first compile
-            qn = _accel_step(p, flags, i, q, cf, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS,
-                             band, gr2, ds)
-        clipped = not qn < lim
-        if clipped:
-            qn = lim
-        if shift:
-            if check and qn == V[j] and REM[j] == rem and GP[j] == gprev and CL[j] == clipped:
+            if check and _as_stored(V, REM, GP, CL, j, qn, gprev, rem, clipped):
                 return True, (gprev, rem, clipped)
             REM[j] = rem
             GP[j] = gprev
@@ -570,22 +580,11 @@ def _forward_again(p, flags, V, CEIL, REM, GP, CL, ZN, MK, Z0, FG, CH, SH, MKh, 
             if shift:
                 gprev, rem, clipped = GP[i], REM[i], CL[i]
             synced = False
-        cf = 0.0
-        if shift:
-            gprev, rem, cf = _shift_state(p, flags, q, gprev, rem, clipped, G, S, GEAR, H, HS, band, gr2, ds)
-            lim = CEIL[j]
-        else:
-            lim = V[j]
-        qn = lim
-        if q - drop < lim:
-            qn = _accel_step(p, flags, i, q, cf, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS,
-                             band, gr2, ds)
-        clipped = not qn < lim
-        if clipped:
-            qn = lim
+        qn, gprev, rem, clipped = _clipped_step(p, flags, i, j, q, gprev, rem, clipped, V, CEIL, drop, MK, Z0, FG,
+                                                CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
         if shift:
             if not ZN[j]:
-                if qn == V[j] and REM[j] == rem and GP[j] == gprev and CL[j] == clipped:
+                if _as_stored(V, REM, GP, CL, j, qn, gprev, rem, clipped):
                     synced = True
                 elif qn > V[j]:
                     rose = True

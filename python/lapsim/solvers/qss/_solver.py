@@ -27,7 +27,7 @@ Per point ``s_i`` of the track's uniform grid (step ``ds``), everything in ``q =
    q_m)``, the track terms of the half step the mean of its two points) and clipped at the
    limits.  Where ``q_m`` lies over the middle's corner limit the second stage is taken at that
    limit and the overshoot added back (the car reached its limit within the step; see
-   ``_kernel._accel_step``).
+   ``_kernel._clipped_step``).
 3. Backward (braking) pass: ``q_i = min(q_i, q_{i+1} + 2 ds d)`` with ``m d = min(sqrt(F_max^2 -
    F_y^2), max_brake_force) + F_res`` evaluated at the middle of the step (explicit midpoint
    rule, its stage iterated once more: second order in ``ds``).  It starts where the forward
