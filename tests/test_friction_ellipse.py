@@ -57,7 +57,7 @@ def test_kernel_grip_is_the_model_rule():
         fz = rng.uniform(2e3, 2e4)
         fy = rng.uniform(0.0, 1.1) * p[k.MU] * fz
         for braking, mux in ((True, p[k.MU_B]), (False, p[k.MU_T])):
-            assert k._grip(p, flags, fz, fy, braking) == pytest.approx(
+            assert k.grip(p, flags, fz, fy, braking) == pytest.approx(
                 longitudinal_grip(fz, fy, p[k.MU], mux, p[k.ELL_N]), rel=1e-12, abs=1e-9)
 
 

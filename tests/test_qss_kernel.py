@@ -92,7 +92,7 @@ def test_straight_bound_only_where_q_cap_is_within_the_grip(on):
             z0, fg = np.full(50, p[K.MG]), np.zeros(50)
         heading = rng.uniform(0, 2 * np.pi, 50)
         wind = p[K.WC] * np.cos(heading) + p[K.WS] * np.sin(heading)
-        bound = K._straight_mk(p, flags, z0.min(), z0.max(), fg.min(), fg.max(), math.hypot(p[K.WC], p[K.WS]))
+        bound = K.straight_mk(p, flags, z0.min(), z0.max(), fg.min(), fg.max(), math.hypot(p[K.WC], p[K.WS]))
         if bound < 0:
             continue
         used += 1
@@ -114,7 +114,7 @@ def test_corner_limit_is_the_root_of_the_grip_condition(on):
             fg = p[K.MG] * rng.uniform(-0.1, 0.1) if flags[K.F_GRADE] else 0.0
             z0 = math.sqrt(p[K.MG] ** 2 - fg * fg)
             wind = rng.uniform(-1, 1) * math.hypot(p[K.WC], p[K.WS])
-            got = K._corner_limit(p, flags, mk, z0, fg, wind)
+            got = K.corner_limit(p, flags, mk, z0, fg, wind)
             f = lambda q: usage_at(p, flags, mk, z0, fg, wind, q)   # noqa: E731
             if f(p[K.QCAP]) <= 0:
                 assert got == pytest.approx(p[K.QCAP], rel=1e-12)

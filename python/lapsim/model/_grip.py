@@ -14,7 +14,7 @@ traction grip)::
 ellipse; larger: squarer, the tyre keeps more of its longitudinal grip in a corner).  With
 ``mu_braking = mu_traction = mu`` and ``n = 2`` it is the circle.
 
-The compiled QSS kernel (``lapsim.solvers.qss._kernel._grip``) carries a copy of this rule in
+The compiled QSS kernel (``lapsim.solvers.qss._forces.grip``) carries a copy of this rule in
 numba; the tests hold the two equal.  Everything else (the FMU driver, the QSS table, the
 reports' G-G envelope) calls :func:`longitudinal_grip`.
 """
