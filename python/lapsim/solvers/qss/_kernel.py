@@ -22,6 +22,11 @@ The functions that run per point or per step allocate nothing and are compiled w
 decref per call, which was most of the forward pass's time (736 -> 122 us a lap on the
 bundled circuit).  Only :func:`lap` and the batch drivers allocate.
 
+Each forward step waits on the one before it (q in, q out: two evaluations of the forces in
+a row), and the processor has little else to do meanwhile.  So a batch runs its samples in
+pairs through their first forward pass, the bulk of a lap (:func:`_forward_pair`): two
+independent chains in one loop, and the same laps as one sample at a time, bit for bit.
+
 Both passes use the explicit midpoint rule (second order in ``ds``): the braking step from
 point j back to i evaluates the deceleration at the half step.  Work arrays are allocated per
 call (one set per thread of a batch, reused by its samples): no state is kept between calls.
@@ -45,6 +50,10 @@ from ._forces import (Q_FLOOR, NEWTON_LAST_STEP, M, MU, U0, U1, CD, CZ, INV_CA, 
 # midpoint stage follows it much better on a coarse grid (Fuji at 5 m: -0.13 % -> -0.10 %).
 MIDPOINT_PASSES = 2
 MAX_LAPS = 12           # closed-lap passes stop when periodic, at the latest after this many
+# booleans numba types as bool, where a True or False would be a Literal[bool]: every call with
+# a literal compiles the function it calls once more (five copies of _forward, a minute of the
+# first compile)
+_TRUE, _FALSE = np.bool_(True), np.bool_(False)
 
 
 @njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
@@ -376,12 +385,10 @@ def _halves_into(x, closed, out):
 
 
 @njit(cache=True, error_model="numpy")
-def lap(p, flags, absk, absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2,
-        v_end2, V, GP, W, CL):
-    """One lap of the sample with parameters ``p``: fills V (q at every point) and GP (engaged
-    gear index, with shift_time), returns the lap time.  ``absk_h``, ``CHh``, ``SHh``: the track
-    terms in the middle of each step (the same for every sample); ``W``, ``CL``: its work arrays
-    (:func:`workspace`)."""
+def _prepare(p, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, closed, v_start2, V, W, CL):
+    """The per-sample track terms, the corner limits in V and the work arrays' start values
+    of one lap; returns (point the forward pass starts from, q and shift state there, point
+    the braking pass starts from)."""
     n = absk.size
     m = p[M]
     MK, MKh = W[W_MK], W[W_MKH]
@@ -412,13 +419,11 @@ def lap(p, flags, absk, absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band
         fg = FG[i] if flags[F_GRADE] else 0.0
         wind = p[WC] * CH[i] + p[WS] * SH[i] if flags[F_WIND] else 0.0
         V[i] = corner_limit(p, flags, MK[i], z0, fg, wind)
-    # 2. acceleration pass against the corner limits (and the boundary speeds)
-    shift = flags[F_SHIFT]
     CEIL, REM = W[W_CEIL], W[W_REM]
     CLIP, ZN = CL[0], CL[1]
     for i in range(n):
         ZN[i] = False
-    if shift:
+    if flags[F_SHIFT]:
         for i in range(n):
             CEIL[i] = V[i]
             REM[i] = 0.0
@@ -428,28 +433,97 @@ def lap(p, flags, absk, absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band
         # lap that makes the start speed consistent usually stops after a step or two
         i0 = int(np.argmin(V))
         q_s = V[i0]
-        st_s = (engine(p, flags, q_s, G, S, GEAR, H, HS, band, gr2)[1], 0.0, True)
-        for lap_no in range(MAX_LAPS):
-            done, st_e = _forward(p, flags, V, CEIL, REM, GP, CLIP, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S,
-                                  GEAR, H, HS, band, gr2, n, ds, i0, n, q_s, lap_no > 0, st_s)
-            if not done:
-                done, st_e = _forward(p, flags, V, CEIL, REM, GP, CLIP, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G,
-                                      S, GEAR, H, HS, band, gr2, n, ds, 0, i0, V[0], lap_no > 0, st_e)
+        return i0, q_s, (engine(p, flags, q_s, G, S, GEAR, H, HS, band, gr2)[1], 0.0, _TRUE), i0
+    q0 = min(V[0], v_start2)
+    V[0] = q0
+    CLIP[0] = True
+    return 0, q0, (engine(p, flags, q0, G, S, GEAR, H, HS, band, gr2)[1], 0.0, _TRUE), n - 1
+
+
+@njit(cache=True, error_model="numpy")
+def _first_forward(p, flags, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, V, GP, W, CL, i_first, q,
+                   state):
+    """2. The acceleration pass against the corner limits (and the boundary speeds) over the
+    whole lap from i_first (a closed lap's first time round); returns the shift state at its end."""
+    n = V.size
+    CLIP = CL[0]
+    MK, MKh, Z0, FG, Z0h, FGh, CEIL, REM = W[W_MK], W[W_MKH], W[W_Z0], W[W_FG], W[W_Z0H], W[W_FGH], W[W_CEIL], W[W_REM]
+    if closed:
+        _, state = _forward(p, flags, V, CEIL, REM, GP, CLIP, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR,
+                            H, HS, band, gr2, n, ds, i_first, n, q, _FALSE, state)
+        _, state = _forward(p, flags, V, CEIL, REM, GP, CLIP, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR,
+                            H, HS, band, gr2, n, ds, 0, i_first, V[0], _FALSE, state)
+        return state
+    _, state = _forward(p, flags, V, CEIL, REM, GP, CLIP, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H,
+                        HS, band, gr2, n, ds, 0, n - 1, q, _FALSE, state)
+    return state
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _forward_pair(pa, pb, flags, Va, CEILa, REMa, GPa, CLa, MKa, Z0a, FGa, MKha, Z0ha, FGha, Vb, CEILb, REMb, GPb,
+                  CLb, MKb, Z0b, FGb, MKhb, Z0hb, FGhb, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, n, ds, steps,
+                  ia, qa, sta, ib, qb, stb):
+    """:func:`_forward` (no check, ``steps`` steps from ia and ib round the lap) of two samples
+    at once, step by step: each step waits on the one before it (q in, q out), and with two
+    independent chains in one loop the processor works on the second while the first waits."""
+    ga, rema, clippeda = sta
+    gb, remb, clippedb = stb
+    shift = flags[F_SHIFT]
+    dropa = _drop_bound(pa, flags, ds)
+    dropb = _drop_bound(pb, flags, ds)
+    for _ in range(steps):
+        ja = ia + 1
+        if ja == n:
+            ja = 0
+        jb = ib + 1
+        if jb == n:
+            jb = 0
+        qna, ga, rema, clippeda = _clipped_step(pa, flags, ia, ja, qa, ga, rema, clippeda, Va, CEILa, dropa, MKa, Z0a,
+                                                FGa, CH, SH, MKha, Z0ha, FGha, CHh, SHh, G, S, GEAR, H, HS, band, gr2,
+                                                ds)
+        qnb, gb, remb, clippedb = _clipped_step(pb, flags, ib, jb, qb, gb, remb, clippedb, Vb, CEILb, dropb, MKb, Z0b,
+                                                FGb, CH, SH, MKhb, Z0hb, FGhb, CHh, SHh, G, S, GEAR, H, HS, band, gr2,
+                                                ds)
+        if shift:
+            REMa[ja] = rema
+            GPa[ja] = ga
+            REMb[jb] = remb
+            GPb[jb] = gb
+        Va[ja] = qna
+        CLa[ja] = clippeda
+        Vb[jb] = qnb
+        CLb[jb] = clippedb
+        qa, qb = qna, qnb
+        ia, ib = ja, jb
+    return (ga, rema, clippeda), (gb, remb, clippedb)
+
+
+@njit(cache=True, error_model="numpy")
+def _finish(p, flags, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, v_end2, V, GP, W, CL, i0, q_s,
+            st_s, st_e):
+    """After the first forward pass (from q_s, st_s to st_e): a closed lap's later passes
+    until the start speed is consistent, the braking pass, the forward pass again where it
+    lowered the lap; returns the lap time."""
+    n = V.size
+    shift = flags[F_SHIFT]
+    MK, MKh, Z0, FG, Z0h, FGh, CEIL, REM = W[W_MK], W[W_MKH], W[W_Z0], W[W_FG], W[W_Z0H], W[W_FGH], W[W_CEIL], W[W_REM]
+    CLIP, ZN = CL[0], CL[1]
+    if closed:
+        for lap_no in range(1, MAX_LAPS):
             same = (not shift) or (st_e[0] == st_s[0] and st_e[1] == st_s[1] and st_e[2] == st_s[2])
-            if done or (abs(V[i0] - q_s) <= 1e-12 * q_s and same):
+            if abs(V[i0] - q_s) <= 1e-12 * q_s and same:
                 break
             q_s, st_s = V[i0], st_e
-    else:
-        i0 = n - 1
-        q0 = min(V[0], v_start2)
-        V[0] = q0
-        CLIP[0] = True
-        st0 = (engine(p, flags, q0, G, S, GEAR, H, HS, band, gr2)[1], 0.0, True)
-        _forward(p, flags, V, CEIL, REM, GP, CLIP, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS,
-                 band, gr2, n, ds, 0, n - 1, q0, False, st0)
-        if v_end2 >= 0.0 and v_end2 < V[n - 1]:
-            V[n - 1] = CEIL[n - 1] = v_end2
-            ZN[n - 1] = True
+            done, st_e = _forward(p, flags, V, CEIL, REM, GP, CLIP, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S,
+                                  GEAR, H, HS, band, gr2, n, ds, i0, n, q_s, _TRUE, st_s)
+            if not done:
+                done, st_e = _forward(p, flags, V, CEIL, REM, GP, CLIP, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G,
+                                      S, GEAR, H, HS, band, gr2, n, ds, 0, i0, V[0], _TRUE, st_e)
+            if done:
+                break
+    elif v_end2 >= 0.0 and v_end2 < V[n - 1]:
+        V[n - 1] = CEIL[n - 1] = v_end2
+        ZN[n - 1] = True
     # 3. braking pass, from the slowest point (closed) or the end, where the forward pass
     # was stopped; with shift_time the forward pass again where it lowered the lap
     end_lowered = not closed and ZN[n - 1]
@@ -476,20 +550,69 @@ def lap(p, flags, absk, absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band
 
 
 @njit(cache=True, error_model="numpy")
+def lap(p, flags, absk, absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, v_start2,
+        v_end2, V, GP, W, CL):
+    """One lap of the sample with parameters ``p``: fills V (q at every point) and GP (engaged
+    gear index, with shift_time), returns the lap time.  ``absk_h``, ``CHh``, ``SHh``: the track
+    terms in the middle of each step (the same for every sample); ``W``, ``CL``: its work arrays
+    (:func:`workspace`)."""
+    i_first, q, state, i0 = _prepare(p, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, closed,
+                                     v_start2, V, W, CL)
+    st_e = _first_forward(p, flags, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, V, GP, W, CL, i_first,
+                          q, state)
+    return _finish(p, flags, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, v_end2, V, GP, W, CL, i0, q,
+                   state, st_e)
+
+
+@njit(cache=True, error_model="numpy")
+def _lap_pair(pa, pb, flags, absk, absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed,
+              v_start2, v_end2, Va, GPa, Wa, CLa, Vb, GPb, Wb, CLb):
+    """:func:`lap` of two samples, their first forward passes (most of a lap's time) run as
+    one (:func:`_forward_pair`); the same laps as two calls of :func:`lap`, bit for bit."""
+    if_a, qa, sta, i0a = _prepare(pa, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, closed,
+                                  v_start2, Va, Wa, CLa)
+    if_b, qb, stb, i0b = _prepare(pb, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, closed,
+                                  v_start2, Vb, Wb, CLb)
+    n = Va.size
+    steps = n if closed else n - 1      # (a conditional among the arguments does not compile)
+    ea, eb = _forward_pair(pa, pb, flags, Va, Wa[W_CEIL], Wa[W_REM], GPa, CLa[0], Wa[W_MK], Wa[W_Z0], Wa[W_FG],
+                           Wa[W_MKH], Wa[W_Z0H], Wa[W_FGH], Vb, Wb[W_CEIL], Wb[W_REM], GPb, CLb[0], Wb[W_MK],
+                           Wb[W_Z0], Wb[W_FG], Wb[W_MKH], Wb[W_Z0H], Wb[W_FGH], CH, SH, CHh, SHh, G, S, GEAR, H, HS,
+                           band, gr2, n, ds, steps, if_a, qa, sta, if_b, qb, stb)
+    ta = _finish(pa, flags, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, v_end2, Va, GPa, Wa, CLa, i0a,
+                 qa, sta, ea)
+    tb = _finish(pb, flags, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, v_end2, Vb, GPb, Wb, CLb, i0b,
+                 qb, stb, eb)
+    return ta, tb
+
+
+@njit(cache=True, error_model="numpy")
 def _samples(first, step, P, flags, absk, absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed,
              v_start2, v_end2, times, speed, keep_speed):
     """:func:`lap` of rows first, first + step, ... of P into times (and speed if keep_speed),
-    with one set of work arrays for all of them."""
+    two at a time (:func:`_lap_pair`), with two sets of work arrays for all of them."""
     n = absk.size
-    V = np.empty(n)
-    GP = np.zeros(n if flags[F_SHIFT] else 0, dtype=np.int64)
-    W, CL = workspace(n)
-    for k in range(first, P.shape[0], step):
-        times[k] = lap(P[k], flags, absk, absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed,
-                       v_start2, v_end2, V, GP, W, CL)
+    Va, Vb = np.empty(n), np.empty(n)
+    GPa = np.zeros(n if flags[F_SHIFT] else 0, dtype=np.int64)
+    GPb = np.zeros(n if flags[F_SHIFT] else 0, dtype=np.int64)
+    Wa, CLa = workspace(n)
+    Wb, CLb = workspace(n)
+    N = P.shape[0]
+    for k in range(first, N, 2 * step):
+        kb = k + step
+        if kb < N:
+            times[k], times[kb] = _lap_pair(P[k], P[kb], flags, absk, absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, H,
+                                            HS, band, gr2, ds, closed, v_start2, v_end2, Va, GPa, Wa, CLa, Vb, GPb, Wb,
+                                            CLb)
+        else:
+            times[k] = lap(P[k], flags, absk, absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed,
+                           v_start2, v_end2, Va, GPa, Wa, CLa)
         if keep_speed:
             for i in range(n):
-                speed[k, i] = math.sqrt(V[i])
+                speed[k, i] = math.sqrt(Va[i])
+            if kb < N:
+                for i in range(n):
+                    speed[kb, i] = math.sqrt(Vb[i])
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
