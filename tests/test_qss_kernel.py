@@ -16,6 +16,7 @@ from scipy.optimize import brentq
 
 from lapsim.model import Track
 from lapsim.solvers.qss import _kernel as K
+from lapsim.solvers.qss import _solver
 from lapsim.solvers.qss import qss_batch
 from qss_cases import ALL_EFFECTS
 from random_cars import random_car, random_circuit
@@ -152,3 +153,27 @@ def test_lap_time_does_not_amplify_rounding(seed):
               "friction_coefficient": np.concatenate([mu, mu * (1 + 1e-12)])}
     t = qss_batch(track, car, params).lap_time
     assert np.max(np.abs(t[n:] / t[:n] - 1)) < 1e-9
+
+
+def test_a_car_with_no_effect_runs_its_own_compiled_copy_with_the_same_laps():
+    """With no effect on, the kernels take flags=None and are compiled once more with every
+    effect's branch a constant False (``_forces.effect_on``); an explicit all-False flags array
+    runs the generic copy.  The two give the same laps (a None branch that switched an effect
+    on, or left one out that the generic copy takes, would show here)."""
+    car = random_car(4)
+    track = random_circuit(4, 2.0)
+    n = 9
+    params = {"friction_coefficient": np.linspace(0.9, 1.6, n), "drag_coefficient": np.linspace(0.25, 0.45, n),
+              "driveline_efficiency": np.linspace(0.7, 0.95, n)}
+    tr, _, values, on = _solver._prepare(track, car, params, None, None)
+    su = _solver._Setup(tr, car, values, on)
+    P, flags, arrays = _solver._kernel_inputs(su)
+    assert flags is None
+    laps = {}
+    for name, fl in (("none", None), ("zeros", np.zeros(K.N_FLAGS, dtype=np.bool_))):
+        times, speed = np.empty(n), np.empty((n, su.n))
+        K.batch_serial(P, fl, *arrays, 0.0, -1.0, times, speed, True)
+        laps[name] = times, speed
+    np.testing.assert_allclose(laps["none"][0], laps["zeros"][0], rtol=1e-13)
+    np.testing.assert_allclose(laps["none"][1], laps["zeros"][1], rtol=1e-12)
+    assert np.ptp(laps["none"][0]) > 1.0          # the samples differ: each row was used

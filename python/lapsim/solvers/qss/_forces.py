@@ -19,7 +19,8 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from numba import njit, types
+from numba.extending import overload
 
 Q_FLOOR = 1e-4          # (0.01 m/s)^2: a speed floor so that an impossible hill cannot divide by 0
 # The corner-limit Newton's last step, relative to q (see corner_limit)
@@ -35,6 +36,22 @@ N_PARAMS = 29
 N_FLAGS = 10
 
 
+def effect_on(flags, k):
+    """Whether effect ``k`` is on: ``flags[k]``, and False for every k when ``flags`` is None."""
+    return flags is not None and bool(flags[k])
+
+
+@overload(effect_on, inline="always")
+def _on_compiled(flags, k):
+    # flags=None (a car with no effect on, the common case) is a type of its own: the
+    # kernels are compiled once more for it, with every effect's branch a constant False
+    # that the compiler removes (with fused multiply-adds in the passes of that copy: see
+    # _kernel._fused_when_plain)
+    if isinstance(flags, types.NoneType):
+        return lambda flags, k: False
+    return lambda flags, k: flags[k]
+
+
 @njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
 def grip(p, flags, fz, fy, braking):
     """Longitudinal tyre force left when the tyres carry the lateral force ``fy`` (>= 0).
@@ -44,7 +61,7 @@ def grip(p, flags, fz, fy, braking):
     else the traction mu (``corner_limit`` solves the same condition for the apex speed).
     """
     fmax = p[MU] * fz
-    if flags[F_ELLIPSE]:
+    if effect_on(flags, F_ELLIPSE):
         if not fy < fmax:
             return 0.0
         r = fy / fmax
@@ -61,7 +78,7 @@ def grip(p, flags, fz, fy, braking):
 def grip_capped(p, flags, fz, fy, braking, cap):
     """``min(grip(...), cap)`` for a cap >= 0 (engine or brake force); on the friction circle
     without the square root when the cap lies inside it (most steps: 10 % of a plain lap)."""
-    if flags[F_ELLIPSE]:
+    if effect_on(flags, F_ELLIPSE):
         g = grip(p, flags, fz, fy, braking)
         return g if g < cap else cap
     fmax = p[MU] * fz
@@ -74,20 +91,20 @@ def grip_capped(p, flags, fz, fy, braking, cap):
 @njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
 def resistance(p, flags, i, q, fy, Z0, FG, CH, SH):
     """(F_z, F_res) at point i and speed q: drag, rolling, grade, cornering drag."""
-    if flags[F_GRADE]:
+    if effect_on(flags, F_GRADE):
         z0 = Z0[i]
     else:
         z0 = p[MG]
-    fz = z0 + p[CZ] * q if flags[F_DOWN] else z0
-    if flags[F_WIND]:
+    fz = z0 + p[CZ] * q if effect_on(flags, F_DOWN) else z0
+    if effect_on(flags, F_WIND):
         vr = math.sqrt(q) + (p[WC] * CH[i] + p[WS] * SH[i])
         fd = p[CD] * (vr * abs(vr))
     else:
         fd = p[CD] * q
     fres = fd + (p[U0] + p[U1] * q) * fz
-    if flags[F_GRADE]:
+    if effect_on(flags, F_GRADE):
         fres += FG[i]
-    if flags[F_CDRAG]:
+    if effect_on(flags, F_CDRAG):
         fres += p[INV_CA] * fy * fy
     return fz, fres
 
@@ -95,7 +112,7 @@ def resistance(p, flags, i, q, fy, Z0, FG, CH, SH):
 @njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
 def engine(p, flags, q, G, S, GEAR, H, HS, band, gr2):
     """(full-load force before force_scale, gear index) at q from the powertrain's tables."""
-    if flags[F_PER_GEAR]:
+    if effect_on(flags, F_PER_GEAR):
         return _engine_per_gear(p, q, H, HS, band, gr2)
     x = q * p[XSCALE]
     jx = int(x)
@@ -136,7 +153,7 @@ def _f_and_slope(p, flags, mk, z0, fg, wind, q):
     fy = mk * q
     fz = z0 + cz * q
     fmax = mu * fz
-    if flags[F_WIND]:
+    if effect_on(flags, F_WIND):
         v = math.sqrt(max(q, 1e-12))
         vr = v + wind
         fd = cd * vr * abs(vr)
@@ -156,7 +173,7 @@ def _ellipse_and_slope(p, flags, mk, z0, fg, wind, q):
     u0, u1, cd, cz, inv_ca, n = p[U0], p[U1], p[CD], p[CZ], p[INV_CA], p[ELL_N]
     fy = mk * q
     fz = z0 + cz * q
-    if flags[F_WIND]:
+    if effect_on(flags, F_WIND):
         v = math.sqrt(max(q, 1e-12))
         vr = v + wind
         fd = cd * vr * abs(vr)
@@ -183,7 +200,7 @@ def _ellipse_and_slope(p, flags, mk, z0, fg, wind, q):
 @njit(cache=True, error_model="numpy", _nrt=False)
 def _usage_and_slope(p, flags, mk, z0, fg, wind, q):
     """The corner-limit condition f(q) (<= 0: within the tyres' grip) and df/dq."""
-    if flags[F_ELLIPSE]:
+    if effect_on(flags, F_ELLIPSE):
         return _ellipse_and_slope(p, flags, mk, z0, fg, wind, q)
     return _f_and_slope(p, flags, mk, z0, fg, wind, q)
 
@@ -194,7 +211,7 @@ def corner_limit(p, flags, mk, z0, fg, wind):
     capped at q_cap."""
     q_cap = p[QCAP]
     mu = p[MU]
-    if not flags[F_NEWTON]:
+    if not effect_on(flags, F_NEWTON):
         # f(q) = (mk^2 + r1^2) q^2 + 2 r0 r1 q + r0^2 - F^2, r0 = fg + u0 z0, r1 = u1 z0 + cd
         fmax = mu * z0
         r0 = fg + p[U0] * z0
@@ -213,8 +230,8 @@ def corner_limit(p, flags, mk, z0, fg, wind):
         return q
     # f(0) >= 0: the car cannot even stand still (grade steeper than the grip); in closed
     # form, |F_res(0)| >= mu_x F_z, so that no evaluation of f is spent on it
-    fres0 = p[U0] * z0 + fg + (p[CD] * wind * abs(wind) if flags[F_WIND] else 0.0)
-    mux = (p[MU_T] if fres0 >= 0.0 else p[MU_B]) if flags[F_ELLIPSE] else mu
+    fres0 = p[U0] * z0 + fg + (p[CD] * wind * abs(wind) if effect_on(flags, F_WIND) else 0.0)
+    mux = (p[MU_T] if fres0 >= 0.0 else p[MU_B]) if effect_on(flags, F_ELLIPSE) else mu
     if abs(fres0) >= mux * z0:
         return Q_FLOOR
     lo, hi = 0.0, q
@@ -251,10 +268,10 @@ def straight_mk(p, flags, z0_lo, z0_hi, fg_lo, fg_hi, wind_max):
     (straights and fast bends) this saves the corner limit's one evaluation of f.
     """
     qc = p[QCAP]
-    cz = p[CZ] if flags[F_DOWN] else 0.0
+    cz = p[CZ] if effect_on(flags, F_DOWN) else 0.0
     f_least = p[MU] * (z0_lo + cz * qc)
     v = math.sqrt(qc)
-    if flags[F_WIND]:
+    if effect_on(flags, F_WIND):
         v_lo = v - wind_max
         drag_hi, drag_lo = p[CD] * (v + wind_max) ** 2, p[CD] * v_lo * abs(v_lo)
     else:
@@ -265,7 +282,7 @@ def straight_mk(p, flags, z0_lo, z0_hi, fg_lo, fg_hi, wind_max):
     r = max(abs(res_hi), abs(res_lo))
     if not (f_least > r and roll >= 0.0 and z0_lo + cz * qc > 0.0):
         return -1.0
-    c = p[INV_CA] if flags[F_CDRAG] else 0.0
+    c = p[INV_CA] if effect_on(flags, F_CDRAG) else 0.0
     b = 1.0 + 2.0 * r * c
     cc = r * r - f_least * f_least          # < 0
     a = c * c

@@ -26,6 +26,10 @@ Each forward step waits on the one before it (q in, q out: two evaluations of th
 a row), and the processor has little else to do meanwhile.  So a batch runs its samples in
 pairs through their first forward pass, the bulk of a lap (:func:`_forward_pair`): two
 independent chains in one loop, and the same laps as one sample at a time, bit for bit.
+For a car with no effect on (``flags`` None, the common case) the passes are compiled with
+every effect's branch removed and with fused multiply-adds (:func:`_fused_when_plain`), which
+shorten that chain too.  Nothing else of fastmath is on: no reassociation, no finite-math
+assumptions (the speed floor and the closed-form tests rely on inf and on exact comparisons).
 
 Both passes use the explicit midpoint rule (second order in ``ds``): the braking step from
 point j back to i evaluates the deceleration at the half step.  Work arrays are allocated per
@@ -34,16 +38,19 @@ call (one set per thread of a batch, reused by its samples): no state is kept be
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, types
+from numba.extending import overload
 
 from ._forces import (Q_FLOOR, NEWTON_LAST_STEP, M, MU, U0, U1, CD, CZ, INV_CA, FBMAX, FSCALE, XSCALE, OFFSET, QCAP,
                       MG, MA, MB, TL_SIGN, TL_FRAC, TL_HL, SHIFT_T, GSCALE, WC, WS, REV2_TOP, CAP2_LOW, IFR2, MU_B,
                       MU_T, ELL_N, DOWN2, N_PARAMS, F_GRADE, F_WIND, F_DOWN, F_CDRAG, F_ROT, F_TL, F_SHIFT,
                       F_PER_GEAR, F_NEWTON, F_ELLIPSE, N_FLAGS, grip, grip_capped, resistance, engine, corner_limit,
-                      straight_mk)  # noqa: F401 (re-exported)
+                      straight_mk, effect_on)  # noqa: F401 (re-exported)
 
 # Midpoint-stage iterations of the braking step: next to an apex the braking grip left,
 # sqrt(F_max^2 - F_y^2), rises from zero like a square root, and one more pass of the
@@ -54,6 +61,35 @@ MAX_LAPS = 12           # closed-lap passes stop when periodic, at the latest af
 # a literal compiles the function it calls once more (five copies of _forward, a minute of the
 # first compile)
 _TRUE, _FALSE = np.bool_(True), np.bool_(False)
+
+
+def _fused_when_plain(fn):
+    """``fn`` compiled twice, chosen by the type of its ``flags``: for flags=None (no effect
+    on) with ``fastmath={"contract"}`` (a multiply and the add after it fused into one
+    instruction), for a flags array exactly as written.
+
+    A forward step waits on the one before it, and fusing shortens that chain: the plain lap
+    is ~40 % faster with it once the effects' branches are compiled away (without them gone
+    the compiler finds little to fuse: 2 %).  The effects' copy stays unfused: there a car
+    held at its corner limit on a hill can still chatter by 1e-3 m/s, and a different
+    rounding moves such a lap by 3e-9 (a neutral friction ellipse against the circle).
+    """
+    where = list(inspect.signature(fn).parameters).index("flags")
+    options = {"error_model": "numpy", "_nrt": False}
+
+    @functools.wraps(fn)        # the typing functions take fn's own parameters
+    def fused(*args):
+        if isinstance(args[where], types.NoneType):
+            return fn
+
+    @functools.wraps(fn)
+    def exact(*args):
+        if not isinstance(args[where], types.NoneType):
+            return fn
+
+    overload(fn, jit_options=dict(options, fastmath={"contract"}))(fused)
+    overload(fn, jit_options=options)(exact)
+    return fn
 
 
 @njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
@@ -81,7 +117,7 @@ def _braking_step(p, flags, i, j, q, k2, fbmax, MK, Z0, FG, CH, SH, MKh, Z0h, FG
     return qn if qn > Q_FLOOR else Q_FLOOR
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@_fused_when_plain
 def _backward(p, flags, V, CL, ZN, CEIL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, n, ds, i_start, closed):
     """Braking pass over the forward pass's lap in V, backwards from point i_start (whose
     value is final); True if it lowered any point.
@@ -98,7 +134,7 @@ def _backward(p, flags, V, CL, ZN, CEIL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh,
     """
     k2 = 2.0 * ds / p[M]
     fbmax = p[FBMAX]
-    monotone = not (flags[F_GRADE] or flags[F_WIND])   # then braking only adds speed backwards
+    monotone = not (effect_on(flags, F_GRADE) or effect_on(flags, F_WIND))   # then braking only adds speed backwards
     q = V[i_start]
     active = True          # q is a braking value (or the start): the step from it is needed
     lowered = False
@@ -140,11 +176,11 @@ def _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2,
     fz, fres = resistance(p, flags, i, q, fy, Z0, FG, CH, SH)
     table, gi = engine(p, flags, q, G, S, GEAR, H, HS, band, gr2)
     ft = p[FSCALE] * table
-    if flags[F_SHIFT]:
+    if effect_on(flags, F_SHIFT):
         ft = ft * (1.0 - cf)
     # over the tyres' limit: the grip left under the lateral force does not cover the
     # resistances (q above the drag-compensated corner limit), whatever the engine gives
-    if flags[F_ELLIPSE]:
+    if effect_on(flags, F_ELLIPSE):
         g = grip(p, flags, fz, fy, False)
         fx = g if g < ft else ft
         over = g < fres
@@ -152,14 +188,14 @@ def _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2,
         fx = grip_capped(p, flags, fz, fy, False, ft)
         fmax = p[MU] * fz
         over = fres > 0.0 and fmax * fmax - fy * fy < fres * fres
-    if flags[F_ROT]:
+    if effect_on(flags, F_ROT):
         meff = p[MA] + p[MB] * gr2[gi]
     else:
         meff = m
-    if flags[F_TL]:
+    if effect_on(flags, F_TL):
         den = 1.0 + p[TL_SIGN] * p[MU_T] * p[TL_HL] / meff
         if den > 0.0:
-            gsin = FG[i] / m if flags[F_GRADE] else 0.0
+            gsin = FG[i] / m if effect_on(flags, F_GRADE) else 0.0
             ftl = p[MU_T] * (p[TL_FRAC] * fz + p[TL_SIGN] * p[TL_HL] * (fres / meff - gsin)) / den
             if ftl < fx:
                 fx = ftl
@@ -173,9 +209,9 @@ def _step_at_the_limit(p, flags, i, q, qm, qn, cf, MKh, Z0h, FGh, CHh, SHh, G, S
     """:func:`_clipped_step` where its middle ``qm`` lies over the tyres' limit: the second
     stage at the middle's corner limit, and the overshoot beyond it added back twice (``qn``,
     the plain midpoint result, if the middle is within its limit after all)."""
-    z0 = Z0h[i] if flags[F_GRADE] else p[MG]
-    fg = FGh[i] if flags[F_GRADE] else 0.0
-    wind = p[WC] * CHh[i] + p[WS] * SHh[i] if flags[F_WIND] else 0.0
+    z0 = Z0h[i] if effect_on(flags, F_GRADE) else p[MG]
+    fg = FGh[i] if effect_on(flags, F_GRADE) else 0.0
+    wind = p[WC] * CHh[i] + p[WS] * SHh[i] if effect_on(flags, F_WIND) else 0.0
     q_lim = corner_limit(p, flags, MKh[i], z0, fg, wind)
     if not q_lim < qm:
         return qn
@@ -208,7 +244,7 @@ def _drop_bound(p, flags, ds):
     """The most q one full-throttle step can lose, when a bound is known (no grade, wind,
     downforce or cornering drag: the resistances at q_cap with no engine force), else inf.
     A step from q - drop >= its ceiling is clipped, and is not computed."""
-    if flags[F_GRADE] or flags[F_WIND] or flags[F_DOWN] or flags[F_CDRAG]:
+    if effect_on(flags, F_GRADE) or effect_on(flags, F_WIND) or effect_on(flags, F_DOWN) or effect_on(flags, F_CDRAG):
         return math.inf
     qcap = p[QCAP]
     return 2.0 * ds / p[M] * (p[CD] * qcap + (p[U0] + p[U1] * qcap) * p[MG])
@@ -238,7 +274,7 @@ def _clipped_step(p, flags, i, j, q, gprev, rem, clipped, V, CEIL, drop, MK, Z0,
     reaches the limit from any point of the overshoot.
     """
     cf = 0.0
-    if flags[F_SHIFT]:
+    if effect_on(flags, F_SHIFT):
         gprev, rem, cf = _shift_state(p, flags, q, gprev, rem, clipped, G, S, GEAR, H, HS, band, gr2, ds)
         lim = CEIL[j]
     else:
@@ -268,7 +304,7 @@ def _as_stored(V, REM, GP, CL, j, q, gprev, rem, clipped):
     return q == V[j] and REM[j] == rem and GP[j] == gprev and CL[j] == clipped
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@_fused_when_plain
 def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS,
              band, gr2, n, ds, i_from, i_to, q, check, state):
     """Acceleration pass, midpoint steps i -> i + 1 (mod n), clipped at the ceiling in V (the
@@ -279,7 +315,7 @@ def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, 
     lap's later laps).  Returns (met the stored lap, state).
     """
     gprev, rem, clipped = state
-    shift = flags[F_SHIFT]
+    shift = effect_on(flags, F_SHIFT)
     drop = _drop_bound(p, flags, ds)
     for i in range(i_from, i_to):
         j = i + 1
@@ -301,7 +337,7 @@ def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, 
     return False, (gprev, rem, clipped)
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@_fused_when_plain
 def _forward_again(p, flags, V, CEIL, REM, GP, CL, ZN, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H,
                    HS, band, gr2, n, ds, i0, closed):
     """The forward pass once more where the braking pass lowered the lap (ZN), from the
@@ -316,7 +352,7 @@ def _forward_again(p, flags, V, CEIL, REM, GP, CL, ZN, MK, Z0, FG, CH, SH, MKh, 
     curve.  Returns True if some point outside the braking stretches came out faster than
     stored (with shift_time: then the braking pass must look at the lap again).
     """
-    shift = flags[F_SHIFT]
+    shift = effect_on(flags, F_SHIFT)
     drop = _drop_bound(p, flags, ds)
     rose = False
     synced = True
@@ -396,7 +432,7 @@ def _prepare(p, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2
         MK[i] = m * absk[i]
         MKh[i] = m * absk_h[i]          # track terms in the middle of each step (midpoint stages)
     Z0, FG, Z0h, FGh = W[W_Z0], W[W_FG], W[W_Z0H], W[W_FGH]
-    if flags[F_GRADE]:
+    if effect_on(flags, F_GRADE):
         for i in range(n):
             t = p[GSCALE] * grade[i]
             c = 1.0 / math.sqrt(1.0 + t * t)
@@ -406,8 +442,8 @@ def _prepare(p, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2
         _halves_into(FG, closed, FGh)
     # 1. corner limits
     mk_straight = -1.0
-    if flags[F_NEWTON] and not flags[F_ELLIPSE]:
-        if flags[F_GRADE]:
+    if effect_on(flags, F_NEWTON) and not effect_on(flags, F_ELLIPSE):
+        if effect_on(flags, F_GRADE):
             mk_straight = straight_mk(p, flags, Z0.min(), Z0.max(), FG.min(), FG.max(), math.hypot(p[WC], p[WS]))
         else:
             mk_straight = straight_mk(p, flags, p[MG], p[MG], 0.0, 0.0, math.hypot(p[WC], p[WS]))
@@ -415,15 +451,15 @@ def _prepare(p, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2
         if MK[i] <= mk_straight:
             V[i] = p[QCAP]
             continue
-        z0 = Z0[i] if flags[F_GRADE] else p[MG]
-        fg = FG[i] if flags[F_GRADE] else 0.0
-        wind = p[WC] * CH[i] + p[WS] * SH[i] if flags[F_WIND] else 0.0
+        z0 = Z0[i] if effect_on(flags, F_GRADE) else p[MG]
+        fg = FG[i] if effect_on(flags, F_GRADE) else 0.0
+        wind = p[WC] * CH[i] + p[WS] * SH[i] if effect_on(flags, F_WIND) else 0.0
         V[i] = corner_limit(p, flags, MK[i], z0, fg, wind)
     CEIL, REM = W[W_CEIL], W[W_REM]
     CLIP, ZN = CL[0], CL[1]
     for i in range(n):
         ZN[i] = False
-    if flags[F_SHIFT]:
+    if effect_on(flags, F_SHIFT):
         for i in range(n):
             CEIL[i] = V[i]
             REM[i] = 0.0
@@ -459,7 +495,7 @@ def _first_forward(p, flags, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds,
     return state
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@_fused_when_plain
 def _forward_pair(pa, pb, flags, Va, CEILa, REMa, GPa, CLa, MKa, Z0a, FGa, MKha, Z0ha, FGha, Vb, CEILb, REMb, GPb,
                   CLb, MKb, Z0b, FGb, MKhb, Z0hb, FGhb, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, n, ds, steps,
                   ia, qa, sta, ib, qb, stb):
@@ -468,7 +504,7 @@ def _forward_pair(pa, pb, flags, Va, CEILa, REMa, GPa, CLa, MKa, Z0a, FGa, MKha,
     independent chains in one loop the processor works on the second while the first waits."""
     ga, rema, clippeda = sta
     gb, remb, clippedb = stb
-    shift = flags[F_SHIFT]
+    shift = effect_on(flags, F_SHIFT)
     dropa = _drop_bound(pa, flags, ds)
     dropb = _drop_bound(pb, flags, ds)
     for _ in range(steps):
@@ -505,7 +541,7 @@ def _finish(p, flags, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed
     until the start speed is consistent, the braking pass, the forward pass again where it
     lowered the lap; returns the lap time."""
     n = V.size
-    shift = flags[F_SHIFT]
+    shift = effect_on(flags, F_SHIFT)
     MK, MKh, Z0, FG, Z0h, FGh, CEIL, REM = W[W_MK], W[W_MKH], W[W_Z0], W[W_FG], W[W_Z0H], W[W_FGH], W[W_CEIL], W[W_REM]
     CLIP, ZN = CL[0], CL[1]
     if closed:
@@ -593,8 +629,8 @@ def _samples(first, step, P, flags, absk, absk_h, grade, CH, SH, CHh, SHh, G, S,
     two at a time (:func:`_lap_pair`), with two sets of work arrays for all of them."""
     n = absk.size
     Va, Vb = np.empty(n), np.empty(n)
-    GPa = np.zeros(n if flags[F_SHIFT] else 0, dtype=np.int64)
-    GPb = np.zeros(n if flags[F_SHIFT] else 0, dtype=np.int64)
+    GPa = np.zeros(n if effect_on(flags, F_SHIFT) else 0, dtype=np.int64)
+    GPb = np.zeros(n if effect_on(flags, F_SHIFT) else 0, dtype=np.int64)
     Wa, CLa = workspace(n)
     Wb, CLb = workspace(n)
     N = P.shape[0]
