@@ -93,24 +93,24 @@ def _fused_when_plain(fn):
 
 
 @njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
-def _braking_step(p, flags, i, j, q, k2, fbmax, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh):
+def _braking_step(p, flags, i, j, q, k2, fbmax, AK, Z0, FG, CH, SH, AKh, Z0h, FGh, CHh, SHh):
     """q at point i from which full braking arrives at q at point j = i + 1:
     ``q_i = q_j + 2 ds d / m``, d the deceleration (brakes up to max_brake_force, or the grip
     left, plus the resistances) evaluated at the middle of the step (explicit midpoint rule:
     second order, as the acceleration pass)."""
     # stage 1 at point j, stage 2 at the middle of the step (track terms there: Xh[i])
-    fy = MK[j] * q
+    fy = p[M] * AK[j] * q
     fz, fres = resistance(p, flags, j, q, fy, Z0, FG, CH, SH)
     fb = grip_capped(p, flags, fz, fy, True, fbmax)
     qm = q + 0.5 * k2 * (fb + fres)
     if qm < Q_FLOOR:
         qm = Q_FLOOR
     for _ in range(MIDPOINT_PASSES - 1):
-        fy = MKh[i] * qm
+        fy = p[M] * AKh[i] * qm
         fz, fres = resistance(p, flags, i, qm, fy, Z0h, FGh, CHh, SHh)
         fb = grip_capped(p, flags, fz, fy, True, fbmax)
         qm = q + 0.5 * k2 * (fb + fres)
-    fy = MKh[i] * qm
+    fy = p[M] * AKh[i] * qm
     fz, fres = resistance(p, flags, i, qm, fy, Z0h, FGh, CHh, SHh)
     fb = grip_capped(p, flags, fz, fy, True, fbmax)
     qn = q + k2 * (fb + fres)
@@ -118,7 +118,7 @@ def _braking_step(p, flags, i, j, q, k2, fbmax, MK, Z0, FG, CH, SH, MKh, Z0h, FG
 
 
 @_fused_when_plain
-def _backward(p, flags, V, CL, ZN, CEIL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, n, ds, i_start, closed):
+def _backward(p, flags, V, CL, ZN, CEIL, AK, Z0, FG, CH, SH, AKh, Z0h, FGh, CHh, SHh, n, ds, i_start, closed):
     """Braking pass over the forward pass's lap in V, backwards from point i_start (whose
     value is final); True if it lowered any point.
 
@@ -154,7 +154,7 @@ def _backward(p, flags, V, CL, ZN, CEIL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh,
             q = lim
             active = False
             continue
-        qn = _braking_step(p, flags, i, j, q, k2, fbmax, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh)
+        qn = _braking_step(p, flags, i, j, q, k2, fbmax, AK, Z0, FG, CH, SH, AKh, Z0h, FGh, CHh, SHh)
         if qn < lim:
             V[i] = qn
             CEIL[i] = qn
@@ -168,11 +168,11 @@ def _backward(p, flags, V, CL, ZN, CEIL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh,
 
 
 @njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
-def _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2, ds):
+def _drive(p, flags, i, q, cf, AK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2, ds):
     """(F_x - F_res, 2 ds / m_eff, gear index, over the tyres' limit) at point i and speed q at
     full throttle."""
     m = p[M]
-    fy = MK[i] * q
+    fy = m * AK[i] * q
     fz, fres = resistance(p, flags, i, q, fy, Z0, FG, CH, SH)
     table, gi = engine(p, flags, q, G, S, GEAR, H, HS, band, gr2)
     ft = p[FSCALE] * table
@@ -205,17 +205,17 @@ def _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2,
 # not inlined: it is the rare path, and a copy of it in every caller made the kernel's first
 # compile take minutes
 @njit(cache=True, error_model="numpy", _nrt=False)
-def _step_at_the_limit(p, flags, i, q, qm, qn, cf, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds):
+def _step_at_the_limit(p, flags, i, q, qm, qn, cf, AKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds):
     """:func:`_clipped_step` where its middle ``qm`` lies over the tyres' limit: the second
     stage at the middle's corner limit, and the overshoot beyond it added back twice (``qn``,
     the plain midpoint result, if the middle is within its limit after all)."""
     z0 = Z0h[i] if effect_on(flags, F_GRADE) else p[MG]
     fg = FGh[i] if effect_on(flags, F_GRADE) else 0.0
     wind = p[WC] * CHh[i] + p[WS] * SHh[i] if effect_on(flags, F_WIND) else 0.0
-    q_lim = corner_limit(p, flags, MKh[i], z0, fg, wind)
+    q_lim = corner_limit(p, flags, p[M] * AKh[i], z0, fg, wind)
     if not q_lim < qm:
         return qn
-    f2, kk, _, _ = _drive(p, flags, i, q_lim, cf, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
+    f2, kk, _, _ = _drive(p, flags, i, q_lim, cf, AKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
     if q < q_lim:       # from under the middle's limit: the overshoot beyond it
         return q + kk * f2 + 2.0 * (qm - q_lim)
     return q_lim + kk * f2 + 2.0 * (qm - q)      # from over it (a middle tighter than the step's start)
@@ -251,7 +251,7 @@ def _drop_bound(p, flags, ds):
 
 
 @njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: no call or refcounts per step
-def _clipped_step(p, flags, i, j, q, gprev, rem, clipped, V, CEIL, drop, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh,
+def _clipped_step(p, flags, i, j, q, gprev, rem, clipped, V, CEIL, drop, AK, Z0, FG, CH, SH, AKh, Z0h, FGh, CHh,
                   SHh, G, S, GEAR, H, HS, band, gr2, ds):
     """One full-throttle step from q at point i to point j (explicit midpoint rule), clipped
     at j's ceiling: (q at j, engaged gear, coast left, clipped).  The ceiling is V (the corner
@@ -281,16 +281,16 @@ def _clipped_step(p, flags, i, j, q, gprev, rem, clipped, V, CEIL, drop, MK, Z0,
         lim = V[j]
     if not q - drop < lim:
         return lim, gprev, rem, True
-    f1, kk, _, _ = _drive(p, flags, i, q, cf, MK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2, ds)
+    f1, kk, _, _ = _drive(p, flags, i, q, cf, AK, Z0, FG, CH, SH, G, S, GEAR, H, HS, band, gr2, ds)
     qm = q + 0.5 * kk * f1
     if qm < Q_FLOOR:
         qm = Q_FLOOR
     elif qm > p[QCAP]:
         qm = p[QCAP]
-    f2, kk, _, over = _drive(p, flags, i, qm, cf, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
+    f2, kk, _, over = _drive(p, flags, i, qm, cf, AKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
     qn = q + kk * f2
     if over:
-        qn = _step_at_the_limit(p, flags, i, q, qm, qn, cf, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
+        qn = _step_at_the_limit(p, flags, i, q, qm, qn, cf, AKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
     if qn < Q_FLOOR:
         qn = Q_FLOOR
     clipped = not qn < lim
@@ -305,7 +305,7 @@ def _as_stored(V, REM, GP, CL, j, q, gprev, rem, clipped):
 
 
 @_fused_when_plain
-def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS,
+def _forward(p, flags, V, CEIL, REM, GP, CL, AK, Z0, FG, CH, SH, AKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS,
              band, gr2, n, ds, i_from, i_to, q, check, state):
     """Acceleration pass, midpoint steps i -> i + 1 (mod n), clipped at the ceiling in V (the
     corner limits; with shift_time in CEIL), marking in CL the points where it was clipped.
@@ -322,8 +322,8 @@ def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, 
         if j == n:
             j = 0
         # one step function for both passes: every copy of the inlined step lengthens the first compile
-        qn, gprev, rem, clipped = _clipped_step(p, flags, i, j, q, gprev, rem, clipped, V, CEIL, drop, MK, Z0, FG,
-                                                CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
+        qn, gprev, rem, clipped = _clipped_step(p, flags, i, j, q, gprev, rem, clipped, V, CEIL, drop, AK, Z0, FG,
+                                                CH, SH, AKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
         if shift:
             if check and _as_stored(V, REM, GP, CL, j, qn, gprev, rem, clipped):
                 return True, (gprev, rem, clipped)
@@ -338,7 +338,7 @@ def _forward(p, flags, V, CEIL, REM, GP, CL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, 
 
 
 @_fused_when_plain
-def _forward_again(p, flags, V, CEIL, REM, GP, CL, ZN, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H,
+def _forward_again(p, flags, V, CEIL, REM, GP, CL, ZN, AK, Z0, FG, CH, SH, AKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H,
                    HS, band, gr2, n, ds, i0, closed):
     """The forward pass once more where the braking pass lowered the lap (ZN), from the
     stored speed (and shift state) before each such stretch; after a stretch the steps run on
@@ -375,8 +375,8 @@ def _forward_again(p, flags, V, CEIL, REM, GP, CL, ZN, MK, Z0, FG, CH, SH, MKh, 
             if shift:
                 gprev, rem, clipped = GP[i], REM[i], CL[i]
             synced = False
-        qn, gprev, rem, clipped = _clipped_step(p, flags, i, j, q, gprev, rem, clipped, V, CEIL, drop, MK, Z0, FG,
-                                                CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
+        qn, gprev, rem, clipped = _clipped_step(p, flags, i, j, q, gprev, rem, clipped, V, CEIL, drop, AK, Z0, FG,
+                                                CH, SH, AKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds)
         if shift:
             if not ZN[j]:
                 if _as_stored(V, REM, GP, CL, j, qn, gprev, rem, clipped):
@@ -395,9 +395,10 @@ def _forward_again(p, flags, V, CEIL, REM, GP, CL, ZN, MK, Z0, FG, CH, SH, MKh, 
     return rose
 
 
-#: rows of a lap's work array (see :func:`workspace`)
-(W_MK, W_MKH, W_Z0, W_FG, W_Z0H, W_FGH, W_CEIL, W_REM) = range(8)
-N_WORK = 8
+#: rows of a lap's work array (see :func:`workspace`).  The lateral force's m |kappa| is formed
+#: where it is used (m times the track's |kappa|, the same product) and not stored per sample
+(W_Z0, W_FG, W_Z0H, W_FGH, W_CEIL, W_REM) = range(6)
+N_WORK = 6
 
 
 @njit(cache=True, error_model="numpy")
@@ -427,10 +428,6 @@ def _prepare(p, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2
     the braking pass starts from)."""
     n = absk.size
     m = p[M]
-    MK, MKh = W[W_MK], W[W_MKH]
-    for i in range(n):
-        MK[i] = m * absk[i]
-        MKh[i] = m * absk_h[i]          # track terms in the middle of each step (midpoint stages)
     Z0, FG, Z0h, FGh = W[W_Z0], W[W_FG], W[W_Z0H], W[W_FGH]
     if effect_on(flags, F_GRADE):
         for i in range(n):
@@ -448,13 +445,14 @@ def _prepare(p, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2
         else:
             mk_straight = straight_mk(p, flags, p[MG], p[MG], 0.0, 0.0, math.hypot(p[WC], p[WS]))
     for i in range(n):
-        if MK[i] <= mk_straight:
+        mk = m * absk[i]
+        if mk <= mk_straight:
             V[i] = p[QCAP]
             continue
         z0 = Z0[i] if effect_on(flags, F_GRADE) else p[MG]
         fg = FG[i] if effect_on(flags, F_GRADE) else 0.0
         wind = p[WC] * CH[i] + p[WS] * SH[i] if effect_on(flags, F_WIND) else 0.0
-        V[i] = corner_limit(p, flags, MK[i], z0, fg, wind)
+        V[i] = corner_limit(p, flags, mk, z0, fg, wind)
     CEIL, REM = W[W_CEIL], W[W_REM]
     CLIP, ZN = CL[0], CL[1]
     for i in range(n):
@@ -477,27 +475,27 @@ def _prepare(p, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2
 
 
 @njit(cache=True, error_model="numpy")
-def _first_forward(p, flags, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, V, GP, W, CL, i_first, q,
-                   state):
+def _first_forward(p, flags, AK, AKh, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, V, GP, W, CL,
+                   i_first, q, state):
     """2. The acceleration pass against the corner limits (and the boundary speeds) over the
     whole lap from i_first (a closed lap's first time round); returns the shift state at its end."""
     n = V.size
     CLIP = CL[0]
-    MK, MKh, Z0, FG, Z0h, FGh, CEIL, REM = W[W_MK], W[W_MKH], W[W_Z0], W[W_FG], W[W_Z0H], W[W_FGH], W[W_CEIL], W[W_REM]
+    Z0, FG, Z0h, FGh, CEIL, REM = W[W_Z0], W[W_FG], W[W_Z0H], W[W_FGH], W[W_CEIL], W[W_REM]
     if closed:
-        _, state = _forward(p, flags, V, CEIL, REM, GP, CLIP, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR,
+        _, state = _forward(p, flags, V, CEIL, REM, GP, CLIP, AK, Z0, FG, CH, SH, AKh, Z0h, FGh, CHh, SHh, G, S, GEAR,
                             H, HS, band, gr2, n, ds, i_first, n, q, _FALSE, state)
-        _, state = _forward(p, flags, V, CEIL, REM, GP, CLIP, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR,
+        _, state = _forward(p, flags, V, CEIL, REM, GP, CLIP, AK, Z0, FG, CH, SH, AKh, Z0h, FGh, CHh, SHh, G, S, GEAR,
                             H, HS, band, gr2, n, ds, 0, i_first, V[0], _FALSE, state)
         return state
-    _, state = _forward(p, flags, V, CEIL, REM, GP, CLIP, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H,
+    _, state = _forward(p, flags, V, CEIL, REM, GP, CLIP, AK, Z0, FG, CH, SH, AKh, Z0h, FGh, CHh, SHh, G, S, GEAR, H,
                         HS, band, gr2, n, ds, 0, n - 1, q, _FALSE, state)
     return state
 
 
 @_fused_when_plain
-def _forward_pair(pa, pb, flags, Va, CEILa, REMa, GPa, CLa, MKa, Z0a, FGa, MKha, Z0ha, FGha, Vb, CEILb, REMb, GPb,
-                  CLb, MKb, Z0b, FGb, MKhb, Z0hb, FGhb, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, n, ds, steps,
+def _forward_pair(pa, pb, flags, Va, CEILa, REMa, GPa, CLa, Z0a, FGa, Z0ha, FGha, Vb, CEILb, REMb, GPb, CLb,
+                  Z0b, FGb, Z0hb, FGhb, AK, AKh, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, n, ds, steps,
                   ia, qa, sta, ib, qb, stb):
     """:func:`_forward` (no check, ``steps`` steps from ia and ib round the lap) of two samples
     at once, step by step: each step waits on the one before it (q in, q out), and with two
@@ -514,11 +512,11 @@ def _forward_pair(pa, pb, flags, Va, CEILa, REMa, GPa, CLa, MKa, Z0a, FGa, MKha,
         jb = ib + 1
         if jb == n:
             jb = 0
-        qna, ga, rema, clippeda = _clipped_step(pa, flags, ia, ja, qa, ga, rema, clippeda, Va, CEILa, dropa, MKa, Z0a,
-                                                FGa, CH, SH, MKha, Z0ha, FGha, CHh, SHh, G, S, GEAR, H, HS, band, gr2,
+        qna, ga, rema, clippeda = _clipped_step(pa, flags, ia, ja, qa, ga, rema, clippeda, Va, CEILa, dropa, AK, Z0a,
+                                                FGa, CH, SH, AKh, Z0ha, FGha, CHh, SHh, G, S, GEAR, H, HS, band, gr2,
                                                 ds)
-        qnb, gb, remb, clippedb = _clipped_step(pb, flags, ib, jb, qb, gb, remb, clippedb, Vb, CEILb, dropb, MKb, Z0b,
-                                                FGb, CH, SH, MKhb, Z0hb, FGhb, CHh, SHh, G, S, GEAR, H, HS, band, gr2,
+        qnb, gb, remb, clippedb = _clipped_step(pb, flags, ib, jb, qb, gb, remb, clippedb, Vb, CEILb, dropb, AK, Z0b,
+                                                FGb, CH, SH, AKh, Z0hb, FGhb, CHh, SHh, G, S, GEAR, H, HS, band, gr2,
                                                 ds)
         if shift:
             REMa[ja] = rema
@@ -535,14 +533,14 @@ def _forward_pair(pa, pb, flags, Va, CEILa, REMa, GPa, CLa, MKa, Z0a, FGa, MKha,
 
 
 @njit(cache=True, error_model="numpy")
-def _finish(p, flags, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, v_end2, V, GP, W, CL, i0, q_s,
-            st_s, st_e):
+def _finish(p, flags, AK, AKh, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, v_end2, V, GP, W, CL, i0,
+            q_s, st_s, st_e):
     """After the first forward pass (from q_s, st_s to st_e): a closed lap's later passes
     until the start speed is consistent, the braking pass, the forward pass again where it
     lowered the lap; returns the lap time."""
     n = V.size
     shift = effect_on(flags, F_SHIFT)
-    MK, MKh, Z0, FG, Z0h, FGh, CEIL, REM = W[W_MK], W[W_MKH], W[W_Z0], W[W_FG], W[W_Z0H], W[W_FGH], W[W_CEIL], W[W_REM]
+    Z0, FG, Z0h, FGh, CEIL, REM = W[W_Z0], W[W_FG], W[W_Z0H], W[W_FGH], W[W_CEIL], W[W_REM]
     CLIP, ZN = CL[0], CL[1]
     if closed:
         for lap_no in range(1, MAX_LAPS):
@@ -550,10 +548,10 @@ def _finish(p, flags, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed
             if abs(V[i0] - q_s) <= 1e-12 * q_s and same:
                 break
             q_s, st_s = V[i0], st_e
-            done, st_e = _forward(p, flags, V, CEIL, REM, GP, CLIP, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S,
+            done, st_e = _forward(p, flags, V, CEIL, REM, GP, CLIP, AK, Z0, FG, CH, SH, AKh, Z0h, FGh, CHh, SHh, G, S,
                                   GEAR, H, HS, band, gr2, n, ds, i0, n, q_s, _TRUE, st_s)
             if not done:
-                done, st_e = _forward(p, flags, V, CEIL, REM, GP, CLIP, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G,
+                done, st_e = _forward(p, flags, V, CEIL, REM, GP, CLIP, AK, Z0, FG, CH, SH, AKh, Z0h, FGh, CHh, SHh, G,
                                       S, GEAR, H, HS, band, gr2, n, ds, 0, i0, V[0], _TRUE, st_e)
             if done:
                 break
@@ -564,12 +562,12 @@ def _finish(p, flags, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed
     # was stopped; with shift_time the forward pass again where it lowered the lap
     end_lowered = not closed and ZN[n - 1]
     for _ in range(MAX_LAPS):
-        lowered = _backward(p, flags, V, CLIP, ZN, CEIL, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, n, ds, i0,
+        lowered = _backward(p, flags, V, CLIP, ZN, CEIL, AK, Z0, FG, CH, SH, AKh, Z0h, FGh, CHh, SHh, n, ds, i0,
                             closed)
         if not (lowered or end_lowered):
             break
         end_lowered = False
-        rose = _forward_again(p, flags, V, CEIL, REM, GP, CLIP, ZN, MK, Z0, FG, CH, SH, MKh, Z0h, FGh, CHh, SHh, G, S,
+        rose = _forward_again(p, flags, V, CEIL, REM, GP, CLIP, ZN, AK, Z0, FG, CH, SH, AKh, Z0h, FGh, CHh, SHh, G, S,
                               GEAR, H, HS, band, gr2, n, ds, i0 if closed else 0, closed)
         if not (shift and rose):
             break
@@ -594,10 +592,10 @@ def lap(p, flags, absk, absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band
     (:func:`workspace`)."""
     i_first, q, state, i0 = _prepare(p, flags, absk, absk_h, grade, CH, SH, G, S, GEAR, H, HS, band, gr2, closed,
                                      v_start2, V, W, CL)
-    st_e = _first_forward(p, flags, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, V, GP, W, CL, i_first,
-                          q, state)
-    return _finish(p, flags, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, v_end2, V, GP, W, CL, i0, q,
-                   state, st_e)
+    st_e = _first_forward(p, flags, absk, absk_h, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, V, GP,
+                          W, CL, i_first, q, state)
+    return _finish(p, flags, absk, absk_h, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, v_end2, V, GP,
+                   W, CL, i0, q, state, st_e)
 
 
 @njit(cache=True, error_model="numpy")
@@ -611,14 +609,14 @@ def _lap_pair(pa, pb, flags, absk, absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, 
                                   v_start2, Vb, Wb, CLb)
     n = Va.size
     steps = n if closed else n - 1      # (a conditional among the arguments does not compile)
-    ea, eb = _forward_pair(pa, pb, flags, Va, Wa[W_CEIL], Wa[W_REM], GPa, CLa[0], Wa[W_MK], Wa[W_Z0], Wa[W_FG],
-                           Wa[W_MKH], Wa[W_Z0H], Wa[W_FGH], Vb, Wb[W_CEIL], Wb[W_REM], GPb, CLb[0], Wb[W_MK],
-                           Wb[W_Z0], Wb[W_FG], Wb[W_MKH], Wb[W_Z0H], Wb[W_FGH], CH, SH, CHh, SHh, G, S, GEAR, H, HS,
-                           band, gr2, n, ds, steps, if_a, qa, sta, if_b, qb, stb)
-    ta = _finish(pa, flags, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, v_end2, Va, GPa, Wa, CLa, i0a,
-                 qa, sta, ea)
-    tb = _finish(pb, flags, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, v_end2, Vb, GPb, Wb, CLb, i0b,
-                 qb, stb, eb)
+    ea, eb = _forward_pair(pa, pb, flags, Va, Wa[W_CEIL], Wa[W_REM], GPa, CLa[0], Wa[W_Z0], Wa[W_FG], Wa[W_Z0H],
+                           Wa[W_FGH], Vb, Wb[W_CEIL], Wb[W_REM], GPb, CLb[0], Wb[W_Z0], Wb[W_FG], Wb[W_Z0H],
+                           Wb[W_FGH], absk, absk_h, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, n, ds, steps,
+                           if_a, qa, sta, if_b, qb, stb)
+    ta = _finish(pa, flags, absk, absk_h, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, v_end2, Va, GPa,
+                 Wa, CLa, i0a, qa, sta, ea)
+    tb = _finish(pb, flags, absk, absk_h, CH, SH, CHh, SHh, G, S, GEAR, H, HS, band, gr2, ds, closed, v_end2, Vb, GPb,
+                 Wb, CLb, i0b, qb, stb, eb)
     return ta, tb
 
 
