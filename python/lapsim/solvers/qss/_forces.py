@@ -146,13 +146,13 @@ def _engine_per_gear(p, q, H, HS, band, gr2):
     return best, gi
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
-def _f_and_slope(p, flags, mk, z0, fg, wind, q):
-    """f(q) = F_y^2 + F_res^2 - F_max^2 and df/dq for the corner-limit Newton."""
-    mu, u0, u1, cd, cz, inv_ca = p[MU], p[U0], p[U1], p[CD], p[CZ], p[INV_CA]
+@njit(cache=True, error_model="numpy", inline="always")   # numba-level inlining: each condition its own copy, no call
+def _forces_and_slope(p, flags, mk, z0, fg, wind, q):
+    """(F_y, F_z, F_res, dF_res/dq) at q for the corner-limit conditions: the point's lateral
+    force, load and resistances (drag with its wind, rolling, grade, cornering drag)."""
+    u0, u1, cd, cz, inv_ca = p[U0], p[U1], p[CD], p[CZ], p[INV_CA]
     fy = mk * q
     fz = z0 + cz * q
-    fmax = mu * fz
     if effect_on(flags, F_WIND):
         v = math.sqrt(max(q, 1e-12))
         vr = v + wind
@@ -163,6 +163,15 @@ def _f_and_slope(p, flags, mk, z0, fg, wind, q):
         dfd = cd
     fres = fd + (u0 + u1 * q) * fz + fg + inv_ca * fy * fy
     dres = dfd + u1 * fz + (u0 + u1 * q) * cz + 2.0 * inv_ca * fy * mk
+    return fy, fz, fres, dres
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _f_and_slope(p, flags, mk, z0, fg, wind, q):
+    """f(q) = F_y^2 + F_res^2 - F_max^2 and df/dq for the corner-limit Newton."""
+    mu, cz = p[MU], p[CZ]
+    fy, fz, fres, dres = _forces_and_slope(p, flags, mk, z0, fg, wind, q)
+    fmax = mu * fz
     return fy * fy + fres * fres - fmax * fmax, 2.0 * (fy * mk + fres * dres - fmax * mu * cz)
 
 
@@ -170,19 +179,8 @@ def _f_and_slope(p, flags, mk, z0, fg, wind, q):
 def _ellipse_and_slope(p, flags, mk, z0, fg, wind, q):
     """f(q) = (F_res / (mu_x F_z))^n + (F_y / (mu F_z))^n - 1 and df/dq (friction ellipse):
     ``mu_x`` the traction mu where the resistances need drive, the braking mu downhill."""
-    u0, u1, cd, cz, inv_ca, n = p[U0], p[U1], p[CD], p[CZ], p[INV_CA], p[ELL_N]
-    fy = mk * q
-    fz = z0 + cz * q
-    if effect_on(flags, F_WIND):
-        v = math.sqrt(max(q, 1e-12))
-        vr = v + wind
-        fd = cd * vr * abs(vr)
-        dfd = cd * abs(vr) / v
-    else:
-        fd = cd * q
-        dfd = cd
-    fres = fd + (u0 + u1 * q) * fz + fg + inv_ca * fy * fy
-    dres = dfd + u1 * fz + (u0 + u1 * q) * cz + 2.0 * inv_ca * fy * mk
+    cz, n = p[CZ], p[ELL_N]
+    fy, fz, fres, dres = _forces_and_slope(p, flags, mk, z0, fg, wind, q)
     mux = p[MU_T] if fres >= 0.0 else p[MU_B]
     a = abs(fres) / (mux * fz)
     b = fy / (p[MU] * fz)

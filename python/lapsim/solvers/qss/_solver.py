@@ -642,7 +642,7 @@ def _kernel_inputs(su: _Setup) -> tuple:
         put(k.WS, su.ws)
         CH, SH, CHh, SHh = su.ch, su.sh, su.ch_h, su.sh_h
     assert su.absk.size == n
-    # no effect on: the kernels' own compiled copy, without the effects' branches (_kernel._on)
+    # no effect on: the kernels' own compiled copy, without the effects' branches (_forces.effect_on)
     if not flags.any():
         flags = None
     return P, flags, (su.absk, su.absk_h, grade, CH, SH, CHh, SHh, G, S, GEAR, H, HS, float(su.band), su.gr2,
